@@ -1,0 +1,141 @@
+// Statics and dynamics of one rod: Newton's method with a backtracking line search on the
+// (incremental) potential, assembled into the block-tridiagonal system.
+//
+// Dynamic step (backward Euler on the Lie group), unknown increments z = (a_i, theta_i):
+//   x+ = x_n + a,  R+ = R_n exp(theta),  v+ = a / h,  omega+ = theta / h  (body frame)
+//   Phi(z) = sum_i [ m_i/(2h^2) |a_i - h v_i|^2 + (1/(2h^2)) (theta_i - h w_i)^T J_i (theta_i - h w_i)
+//                    + alpha/(2h) (m_i |a_i|^2 + theta_i^T J_i theta_i) ]
+//            + U(x+, R+) - f . x+ - (work of the nodal moments)
+// alpha (damping_rate, 1/s) is an explicit mass-proportional viscous drag, a stand-in for blood;
+// it is small (default 1/s), unlike the reference simulator's heavy Rayleigh damping.
+// The rotary-inertia term uses the accumulated body increment theta (exact to first order in the
+// per-step rotation, which is all that matters for the tiny rotary inertia of a wire).
+//
+// Static solve: minimise U - f . x - M . phi, with load stepping (loads and clamp poses ramp
+// linearly over the load steps).
+//
+// Nodal moments are conservative: potential -M . phi with phi = log(R R_ref^T) the world rotation
+// vector of the node since the start of the load step (static) or time step (dynamic). This equals a
+// constant world moment whenever the node turns about the moment's axis (planar bending, torsion)
+// and to first order in the per-step rotation in dynamics; unlike a constant world moment in 3-D
+// (a non-conservative load) it keeps the tangent symmetric and the line search meaningful.
+//
+// Clamped nodes are eliminated exactly: their pose is prescribed and their rows/columns are
+// replaced by identity, so no penalty stiffness pollutes the conditioning.
+#pragma once
+
+#include "endoarch/btd_solver.hpp"
+#include "endoarch/element.hpp"
+#include "endoarch/rod.hpp"
+#include "endoarch/sparse_solver.hpp"
+
+#include <string>
+#include <vector>
+
+namespace endoarch {
+
+enum class LinearSolverKind { BlockTridiagonal, Cholmod };
+
+enum class SolveStatus { Converged, MaxIterations, NonFinite, LinearSolveFailed, LineSearchFailed };
+const char* to_string(SolveStatus status);
+
+struct NewtonOptions {
+  int max_iterations = 60;
+  // Converged when the Newton step is below this: positions relative to the rod length, rotations
+  // in radians (max norm over nodes).
+  double step_tolerance = 1e-10;
+  int max_backtracks = 30;
+};
+
+struct SolveReport {
+  SolveStatus status = SolveStatus::Converged;
+  int iterations = 0;        // Newton iterations, summed over load steps
+  int load_steps = 0;        // completed load steps
+  int regularisations = 0;   // iterations whose Hessian had to be shifted to be positive definite
+  double last_step_norm = 0.0;
+  double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0;
+  bool ok() const { return status == SolveStatus::Converged; }
+  std::string message() const;
+};
+
+struct IterationTiming {
+  double assembly = 0.0, factor = 0.0, solve = 0.0;  // seconds per Newton iteration
+};
+
+class RodSystem {
+ public:
+  explicit RodSystem(RodModel model);
+
+  const RodModel& model() const { return model_; }
+  const RodState& state() const { return state_; }
+  // Validates sizes and finiteness (std::invalid_argument).
+  void set_state(const RodState& state);
+  void reset_to_rest();
+
+  // Loads, world frame, SI. Dead loads: they do not follow the rod.
+  void set_node_force(int node, const Vec3& force);
+  void set_node_moment(int node, const Vec3& moment);
+  void set_gravity(const Vec3& g);
+  void clear_loads();
+  const std::vector<Vec3>& node_forces() const { return force_; }
+
+  // Prescribe a node's pose (position + orientation); the node's DOFs are eliminated.
+  void clamp(int node, const Pose& pose);
+  void unclamp(int node);
+  // Fix individual DOFs of a node at their current value (symmetry / planar conditions):
+  // mask bits 0-2 = world translations x, y, z; bits 3-5 = body rotations x, y, z. 0 frees them.
+  void fix_dofs(int node, unsigned mask);
+  bool is_clamped(int node) const { return clamped_[check_node(node)] != 0; }
+
+  double damping_rate = 1.0;  // alpha, 1/s
+  LinearSolverKind linear_solver = LinearSolverKind::BlockTridiagonal;
+
+  // On failure the state is restored to what it was before the call.
+  SolveReport solve_static(int load_steps, const NewtonOptions& options = NewtonOptions());
+  SolveReport step(double dt, const NewtonOptions& options = NewtonOptions());
+
+  double elastic_energy() const;
+  double kinetic_energy() const;
+  void element_strains(std::vector<ElementStrain>& out) const;
+
+  // Costs of one Newton iteration's parts at the current state, averaged over `repeats`.
+  IterationTiming time_newton_iteration(int repeats);
+
+  // Test support: the assembled static (dt = 0) or dynamic Hessian and gradient, dense, with
+  // clamped DOFs eliminated. Allocates.
+  Eigen::MatrixXd dense_hessian(double dt = 0.0);
+  Eigen::VectorXd dense_gradient(double dt = 0.0);
+
+ private:
+  int check_node(int node) const;
+  // Assemble gradient and Hessian at the current iterate. dt = 0: static. Returns false if
+  // anything is not finite.
+  bool assemble(double dt, double load_scale, bool with_hessian);
+  bool factor_and_solve(SolveReport& report);
+  double merit(double dt, double load_scale, const std::vector<Vec3>& x,
+               const std::vector<Quat>& q, const std::vector<Vec3>& theta) const;
+  SolveStatus newton(double dt, double load_scale, const NewtonOptions& options, SolveReport& report);
+  void apply_clamps(double fraction);
+  bool chord_following_trial();
+
+  RodModel model_;
+  RodState state_;
+  std::vector<Vec3> force_, moment_;
+  Vec3 gravity_ = Vec3::Zero();
+  std::vector<char> clamped_;
+  std::vector<unsigned> fixed_dofs_;
+  std::vector<Pose> clamp_target_, clamp_start_;
+
+  // Buffers (allocated once).
+  BlockTridiagonal hessian_;
+  BlockTridiagonalLDLT btd_;
+  CholmodSolver cholmod_;
+  std::vector<Vec6> gradient_, delta_;
+  std::vector<Vec3> step_start_x_, theta_acc_, trial_x_, trial_theta_;
+  std::vector<Quat> step_start_q_, trial_q_;
+  std::vector<Vec3> step_start_v_, step_start_w_;
+  std::vector<Mat6> diag_backup_;
+  std::vector<ElementChord> chord_;
+};
+
+}  // namespace endoarch

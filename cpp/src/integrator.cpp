@@ -1,0 +1,501 @@
+#include "endoarch/integrator.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+namespace endoarch {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+}  // namespace
+
+const char* to_string(SolveStatus status) {
+  switch (status) {
+    case SolveStatus::Converged: return "converged";
+    case SolveStatus::MaxIterations: return "Newton did not converge within the iteration limit";
+    case SolveStatus::NonFinite: return "non-finite value (NaN or Inf) in the rod state or forces";
+    case SolveStatus::LinearSolveFailed: return "the linear solve failed (matrix not positive definite even after regularisation)";
+    case SolveStatus::LineSearchFailed: return "the line search found no decrease of the potential";
+  }
+  return "unknown";
+}
+
+std::string SolveReport::message() const {
+  std::ostringstream os;
+  os << to_string(status) << " (" << iterations << " Newton iterations, " << load_steps
+     << " load steps completed, last step norm " << last_step_norm << ")";
+  return os.str();
+}
+
+RodSystem::RodSystem(RodModel model) : model_(std::move(model)) {
+  const int n = model_.num_nodes;
+  if (n < 2) throw std::invalid_argument("a rod needs at least 2 nodes");
+  state_ = RodState::at_rest(model_);
+  force_.assign(n, Vec3::Zero());
+  moment_.assign(n, Vec3::Zero());
+  clamped_.assign(n, 0);
+  fixed_dofs_.assign(n, 0u);
+  clamp_target_.assign(n, Pose());
+  clamp_start_.assign(n, Pose());
+  hessian_.resize(n);
+  btd_.resize(n);
+  gradient_.assign(n, Vec6::Zero());
+  delta_.assign(n, Vec6::Zero());
+  step_start_x_ = state_.position;
+  step_start_q_ = state_.orientation;
+  step_start_v_ = state_.velocity;
+  step_start_w_ = state_.angular_velocity;
+  theta_acc_.assign(n, Vec3::Zero());
+  trial_x_ = state_.position;
+  trial_q_ = state_.orientation;
+  trial_theta_.assign(n, Vec3::Zero());
+  diag_backup_.assign(n, Mat6::Zero());
+  chord_.resize(n - 1);
+}
+
+int RodSystem::check_node(int node) const {
+  if (node < 0 || node >= model_.num_nodes) {
+    std::ostringstream os;
+    os << "node index " << node << " out of range [0, " << model_.num_nodes << ")";
+    throw std::out_of_range(os.str());
+  }
+  return node;
+}
+
+void RodSystem::set_state(const RodState& s) {
+  const size_t n = static_cast<size_t>(model_.num_nodes);
+  if (s.position.size() != n || s.orientation.size() != n || s.velocity.size() != n ||
+      s.angular_velocity.size() != n)
+    throw std::invalid_argument("state must have " + std::to_string(n) + " nodes");
+  for (size_t i = 0; i < n; ++i) {
+    if (!s.position[i].allFinite() || !s.orientation[i].coeffs().allFinite() ||
+        !s.velocity[i].allFinite() || !s.angular_velocity[i].allFinite())
+      throw std::invalid_argument("state of node " + std::to_string(i) + " is not finite");
+    if (std::abs(s.orientation[i].norm() - 1.0) > 1e-6)
+      throw std::invalid_argument("orientation of node " + std::to_string(i) +
+                                  " is not a unit quaternion");
+  }
+  state_ = s;
+  for (auto& q : state_.orientation) q.normalize();
+}
+
+void RodSystem::reset_to_rest() { state_ = RodState::at_rest(model_); }
+
+void RodSystem::set_node_force(int node, const Vec3& f) {
+  check_node(node);
+  if (!f.allFinite()) throw std::invalid_argument("force must be finite");
+  force_[node] = f;
+}
+
+void RodSystem::set_node_moment(int node, const Vec3& m) {
+  check_node(node);
+  if (!m.allFinite()) throw std::invalid_argument("moment must be finite");
+  moment_[node] = m;
+}
+
+void RodSystem::set_gravity(const Vec3& g) {
+  if (!g.allFinite()) throw std::invalid_argument("gravity must be finite");
+  gravity_ = g;
+}
+
+void RodSystem::clear_loads() {
+  for (auto& f : force_) f.setZero();
+  for (auto& m : moment_) m.setZero();
+  gravity_.setZero();
+}
+
+void RodSystem::clamp(int node, const Pose& pose) {
+  check_node(node);
+  if (!pose.position.allFinite() || !pose.orientation.coeffs().allFinite() ||
+      std::abs(pose.orientation.norm() - 1.0) > 1e-6)
+    throw std::invalid_argument("clamp pose must be finite with a unit quaternion");
+  clamped_[node] = 1;
+  clamp_target_[node] = pose;
+  clamp_target_[node].orientation.normalize();
+}
+
+void RodSystem::unclamp(int node) { clamped_[check_node(node)] = 0; }
+
+void RodSystem::fix_dofs(int node, unsigned mask) {
+  check_node(node);
+  if (mask > 63u) throw std::invalid_argument("fix_dofs: mask must be in [0, 63]");
+  fixed_dofs_[node] = mask;
+}
+
+void RodSystem::apply_clamps(double fraction) {
+  for (int i = 0; i < model_.num_nodes; ++i) {
+    if (!clamped_[i]) continue;
+    const Pose& a = clamp_start_[i];
+    const Pose& b = clamp_target_[i];
+    state_.position[i] = a.position + fraction * (b.position - a.position);
+    state_.orientation[i] = a.orientation.slerp(fraction, b.orientation).normalized();
+  }
+}
+
+bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
+  const int n = model_.num_nodes;
+  if (with_hessian) hessian_.set_zero();
+  for (auto& g : gradient_) g.setZero();
+  Vec12 ge;
+  Mat12 he;
+  for (int e = 0; e < n - 1; ++e) {
+    element_energy_gradient_hessian(model_.elements[e], state_.position[e], state_.orientation[e],
+                                    state_.position[e + 1], state_.orientation[e + 1], ge,
+                                    with_hessian ? &he : nullptr, &chord_[e]);
+    gradient_[e] += ge.head<6>();
+    gradient_[e + 1] += ge.tail<6>();
+    if (with_hessian) {
+      hessian_.diag[e] += he.topLeftCorner<6, 6>();
+      hessian_.diag[e + 1] += he.bottomRightCorner<6, 6>();
+      hessian_.lower[e + 1] += he.bottomLeftCorner<6, 6>();
+    }
+  }
+  for (int i = 0; i < n; ++i) {
+    const double m = model_.node_mass[i];
+    const Vec3& inertia = model_.node_inertia[i];
+    gradient_[i].head<3>() -= load_scale * (force_[i] + m * gravity_);
+    if (moment_[i].squaredNorm() > 0.0) {
+      // V = -lambda M . phi,  phi = log(R R_ref^T); body perturbation theta = R^T omega (spatial).
+      const Vec3 phi = log_quat(state_.orientation[i] * step_start_q_[i].conjugate());
+      const Mat3 jl_inv = right_jacobian_inverse(-phi);
+      const Mat3 rot = state_.orientation[i].toRotationMatrix();
+      const Vec3 m = load_scale * moment_[i];
+      gradient_[i].tail<3>() -= rot.transpose() * (jl_inv.transpose() * m);
+      if (with_hessian) {
+        const Mat3 k = jl_inv.transpose() * right_jacobian_inverse_derivative(-phi, m);
+        hessian_.diag[i].bottomRightCorner<3, 3>() += rot.transpose() * (0.5 * (k + k.transpose())) * rot;
+      }
+    }
+    if (dt > 0.0) {
+      const double h = dt;
+      const Vec3 a = state_.position[i] - step_start_x_[i];
+      gradient_[i].head<3>() += (m / (h * h)) * (a - h * step_start_v_[i]) + (damping_rate * m / h) * a;
+      const Vec3& th = theta_acc_[i];
+      gradient_[i].tail<3>() += inertia.cwiseProduct((th - h * step_start_w_[i]) / (h * h) +
+                                                     (damping_rate / h) * th);
+      if (with_hessian) {
+        hessian_.diag[i].topLeftCorner<3, 3>().diagonal().array() += m / (h * h) + damping_rate * m / h;
+        hessian_.diag[i].bottomRightCorner<3, 3>().diagonal() += inertia * (1.0 / (h * h) + damping_rate / h);
+      }
+    }
+  }
+  bool finite = true;
+  for (int i = 0; i < n; ++i) {
+    if (clamped_[i]) {
+      gradient_[i].setZero();
+      if (with_hessian) {
+        hessian_.diag[i].setIdentity();
+        if (i > 0) hessian_.lower[i].setZero();
+        if (i + 1 < n) hessian_.lower[i + 1].setZero();
+      }
+    }
+    else if (fixed_dofs_[i]) {
+      for (int c = 0; c < 6; ++c) {
+        if (!(fixed_dofs_[i] & (1u << c))) continue;
+        gradient_[i](c) = 0.0;
+        if (!with_hessian) continue;
+        hessian_.diag[i].row(c).setZero();
+        hessian_.diag[i].col(c).setZero();
+        hessian_.diag[i](c, c) = 1.0;
+        if (i > 0) hessian_.lower[i].row(c).setZero();
+        if (i + 1 < n) hessian_.lower[i + 1].col(c).setZero();
+      }
+    }
+    finite = finite && gradient_[i].allFinite();
+  }
+  if (with_hessian)
+    for (int i = 0; i < n && finite; ++i)
+      finite = hessian_.diag[i].allFinite() && hessian_.lower[i].allFinite();
+  return finite;
+}
+
+bool RodSystem::factor_and_solve(SolveReport& report) {
+  const int n = model_.num_nodes;
+  for (int i = 0; i < n; ++i) delta_[i] = -gradient_[i];
+  auto factor = [&]() {
+    return linear_solver == LinearSolverKind::Cholmod ? cholmod_.factor(hessian_) : btd_.factor(hessian_);
+  };
+  auto t0 = Clock::now();
+  bool ok = factor();
+  if (!ok) {
+    // Indefinite Hessian (e.g. a compressed wire past buckling): shift the diagonal by a growing
+    // fraction of itself (Levenberg-Marquardt) until it is positive definite.
+    ++report.regularisations;
+    for (int i = 0; i < n; ++i) diag_backup_[i] = hessian_.diag[i];
+    for (double tau = 1e-8; tau <= 1e6 && !ok; tau *= 10.0) {
+      for (int i = 0; i < n; ++i) {
+        hessian_.diag[i] = diag_backup_[i];
+        for (int c = 0; c < 6; ++c) hessian_.diag[i](c, c) += tau * std::abs(diag_backup_[i](c, c)) + 1e-300;
+      }
+      ok = factor();
+    }
+  }
+  report.seconds_factor += seconds_since(t0);
+  if (!ok) return false;
+  t0 = Clock::now();
+  if (linear_solver == LinearSolverKind::Cholmod)
+    cholmod_.solve(delta_, delta_);
+  else
+    btd_.solve(delta_, delta_);
+  report.seconds_solve += seconds_since(t0);
+  for (const auto& d : delta_)
+    if (!d.allFinite()) return false;
+  return true;
+}
+
+double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x,
+                        const std::vector<Quat>& q, const std::vector<Vec3>& theta) const {
+  // Internal energy + potential of the dead forces and moments + incremental inertia/drag terms.
+  const int n = model_.num_nodes;
+  double phi = 0.0;
+  ElementStrain st;
+  for (int e = 0; e < n - 1; ++e) {
+    element_strain(model_.elements[e], x[e], q[e], x[e + 1], q[e + 1], st);
+    phi += st.energy;
+  }
+  for (int i = 0; i < n; ++i) {
+    const double m = model_.node_mass[i];
+    phi -= load_scale * (force_[i] + m * gravity_).dot(x[i] - step_start_x_[i]);
+    if (moment_[i].squaredNorm() > 0.0)
+      phi -= load_scale * moment_[i].dot(log_quat(q[i] * step_start_q_[i].conjugate()));
+    if (dt > 0.0) {
+      const double h = dt;
+      const Vec3 a = x[i] - step_start_x_[i];
+      phi += 0.5 * m / (h * h) * (a - h * step_start_v_[i]).squaredNorm() + 0.5 * damping_rate * m / h * a.squaredNorm();
+      const Vec3 dw = theta[i] - h * step_start_w_[i];
+      const Vec3& inertia = model_.node_inertia[i];
+      phi += 0.5 / (h * h) * dw.dot(inertia.cwiseProduct(dw)) +
+             0.5 * damping_rate / h * theta[i].dot(inertia.cwiseProduct(theta[i]));
+    }
+  }
+  return phi;
+}
+
+// The full Newton step with the nodes placed along the rotated chords: each element keeps its
+// linearly predicted chord in its (updated) midpoint frame, and positions are integrated along
+// the chain from the clamped node. A straight-line position update would stretch every element
+// that rotates by theta by l theta^2 / 2, and for a slender wire (EA l^2 / EI ~ 1e5) that spurious
+// stretch energy dwarfs the bending energy and cripples the line search. The correction is second
+// order in the step, so Newton's local quadratic convergence is kept.
+// Applies only with at most one clamped node (the chain is integrated from it).
+bool RodSystem::chord_following_trial() {
+  const int n = model_.num_nodes;
+  int root = 0, clamps = 0;
+  for (int i = 0; i < n; ++i)
+    if (clamped_[i]) {
+      root = i;
+      ++clamps;
+    }
+  if (clamps > 1) return false;
+  for (int i = 0; i < n; ++i) {
+    trial_q_[i] = (state_.orientation[i] * exp_quat(delta_[i].tail<3>())).normalized();
+    trial_theta_[i] = theta_acc_[i] + delta_[i].tail<3>();
+  }
+  trial_x_[root] = state_.position[root] + delta_[root].head<3>();
+  auto chord = [&](int e) -> Vec3 {
+    const ElementChord& c = chord_[e];
+    Vec6 dth;
+    dth << delta_[e].tail<3>(), delta_[e + 1].tail<3>();
+    const Vec3 b = c.b + c.rm.transpose() * (delta_[e + 1].head<3>() - delta_[e].head<3>()) + c.db_dtheta * dth;
+    return mid_frame(trial_q_[e], trial_q_[e + 1]) * b;
+  };
+  for (int i = root + 1; i < n; ++i) trial_x_[i] = trial_x_[i - 1] + chord(i - 1);
+  for (int i = root - 1; i >= 0; --i) trial_x_[i] = trial_x_[i + 1] - chord(i);
+  return true;
+}
+
+SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions& options,
+                              SolveReport& report) {
+  const int n = model_.num_nodes;
+  const double length_scale = model_.total_length;
+  for (int it = 0; it < options.max_iterations; ++it) {
+    auto t0 = Clock::now();
+    const bool finite = assemble(dt, load_scale, true);
+    report.seconds_assembly += seconds_since(t0);
+    if (!finite) return SolveStatus::NonFinite;
+    if (!factor_and_solve(report)) return SolveStatus::LinearSolveFailed;
+
+    double gd = 0.0, step_norm = 0.0;
+    for (int i = 0; i < n; ++i) {
+      gd += gradient_[i].dot(delta_[i]);
+      step_norm = std::max({step_norm, delta_[i].head<3>().norm() / length_scale, delta_[i].tail<3>().norm()});
+    }
+    report.last_step_norm = step_norm;
+
+    // Backtracking (Armijo) line search on the potential.
+    const double phi0 = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
+    double alpha = 1.0;
+    bool accepted = false;
+    // Near the solution the decrease drowns in round-off: a tiny predicted decrease is accepted.
+    const double roundoff = 1e-13 * (std::abs(phi0) + 1e-30);
+    if (chord_following_trial()) {
+      const double phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
+      accepted = std::isfinite(phi) && (phi - phi0 <= 1e-4 * gd || std::abs(gd) <= roundoff);
+    }
+    for (int bt = 0; bt <= options.max_backtracks && !accepted; ++bt) {
+      for (int i = 0; i < n; ++i) {
+        trial_x_[i] = state_.position[i] + alpha * delta_[i].head<3>();
+        trial_q_[i] = (state_.orientation[i] * exp_quat(alpha * delta_[i].tail<3>())).normalized();
+        trial_theta_[i] = theta_acc_[i] + alpha * delta_[i].tail<3>();
+      }
+      const double phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
+      if (std::isfinite(phi) && (phi - phi0 <= 1e-4 * alpha * gd || std::abs(gd) <= roundoff)) {
+        accepted = true;
+        break;
+      }
+      alpha *= 0.5;
+    }
+    if (!accepted) {
+      if (step_norm < 1e3 * options.step_tolerance) return SolveStatus::Converged;
+      return SolveStatus::LineSearchFailed;
+    }
+    state_.position.swap(trial_x_);
+    state_.orientation.swap(trial_q_);
+    theta_acc_.swap(trial_theta_);
+    ++report.iterations;
+    if (step_norm < options.step_tolerance) return SolveStatus::Converged;
+  }
+  return SolveStatus::MaxIterations;
+}
+
+SolveReport RodSystem::solve_static(int load_steps, const NewtonOptions& options) {
+  if (load_steps < 1) throw std::invalid_argument("load_steps must be >= 1, got " + std::to_string(load_steps));
+  SolveReport report;
+  const RodState backup = state_;
+  for (int i = 0; i < model_.num_nodes; ++i)
+    clamp_start_[i] = Pose{state_.position[i], state_.orientation[i]};
+  step_start_x_ = state_.position;  // reference of the force potential
+  for (int k = 1; k <= load_steps; ++k) {
+    const double lambda = static_cast<double>(k) / load_steps;
+    step_start_q_ = state_.orientation;  // moment potential: rotation since the load step began
+    apply_clamps(lambda);
+    for (auto& t : theta_acc_) t.setZero();
+    report.status = newton(0.0, lambda, options, report);
+    if (!report.ok()) {
+      state_ = backup;
+      return report;
+    }
+    report.load_steps = k;
+  }
+  for (auto& v : state_.velocity) v.setZero();
+  for (auto& w : state_.angular_velocity) w.setZero();
+  return report;
+}
+
+SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
+  if (!(std::isfinite(dt) && dt > 0.0))
+    throw std::invalid_argument("dt must be a finite number > 0 s, got " + std::to_string(dt));
+  SolveReport report;
+  const RodState backup = state_;
+  const int n = model_.num_nodes;
+  step_start_x_ = state_.position;
+  step_start_q_ = state_.orientation;
+  step_start_v_ = state_.velocity;
+  step_start_w_ = state_.angular_velocity;
+  // Predictor: constant velocity.
+  for (int i = 0; i < n; ++i) {
+    theta_acc_[i] = dt * state_.angular_velocity[i];
+    state_.position[i] += dt * state_.velocity[i];
+    state_.orientation[i] = (state_.orientation[i] * exp_quat(theta_acc_[i])).normalized();
+  }
+  for (int i = 0; i < n; ++i) {
+    if (!clamped_[i]) continue;
+    state_.position[i] = clamp_target_[i].position;
+    state_.orientation[i] = clamp_target_[i].orientation;
+    theta_acc_[i] = log_quat(step_start_q_[i].conjugate() * state_.orientation[i]);
+  }
+  report.status = newton(dt, 1.0, options, report);
+  if (!report.ok()) {
+    state_ = backup;
+    return report;
+  }
+  report.load_steps = 1;
+  for (int i = 0; i < n; ++i) {
+    state_.velocity[i] = (state_.position[i] - step_start_x_[i]) / dt;
+    state_.angular_velocity[i] = theta_acc_[i] / dt;
+  }
+  state_.time += dt;
+  return report;
+}
+
+double RodSystem::elastic_energy() const {
+  double u = 0.0;
+  ElementStrain st;
+  for (int e = 0; e < model_.num_nodes - 1; ++e) {
+    element_strain(model_.elements[e], state_.position[e], state_.orientation[e],
+                   state_.position[e + 1], state_.orientation[e + 1], st);
+    u += st.energy;
+  }
+  return u;
+}
+
+double RodSystem::kinetic_energy() const {
+  double t = 0.0;
+  for (int i = 0; i < model_.num_nodes; ++i) {
+    t += 0.5 * model_.node_mass[i] * state_.velocity[i].squaredNorm();
+    t += 0.5 * state_.angular_velocity[i].dot(model_.node_inertia[i].cwiseProduct(state_.angular_velocity[i]));
+  }
+  return t;
+}
+
+void RodSystem::element_strains(std::vector<ElementStrain>& out) const {
+  out.resize(model_.num_nodes - 1);
+  for (int e = 0; e < model_.num_nodes - 1; ++e)
+    element_strain(model_.elements[e], state_.position[e], state_.orientation[e],
+                   state_.position[e + 1], state_.orientation[e + 1], out[e]);
+}
+
+IterationTiming RodSystem::time_newton_iteration(int repeats) {
+  if (repeats < 1) throw std::invalid_argument("repeats must be >= 1");
+  step_start_x_ = state_.position;
+  for (auto& t : theta_acc_) t.setZero();
+  SolveReport report;
+  for (int r = 0; r < repeats; ++r) {
+    auto t0 = Clock::now();
+    assemble(0.0, 1.0, true);
+    report.seconds_assembly += seconds_since(t0);
+    factor_and_solve(report);
+  }
+  IterationTiming timing;
+  timing.assembly = report.seconds_assembly / repeats;
+  timing.factor = report.seconds_factor / repeats;
+  timing.solve = report.seconds_solve / repeats;
+  return timing;
+}
+
+Eigen::MatrixXd RodSystem::dense_hessian(double dt) {
+  step_start_x_ = state_.position;
+  step_start_q_ = state_.orientation;
+  step_start_v_ = state_.velocity;
+  step_start_w_ = state_.angular_velocity;
+  for (auto& t : theta_acc_) t.setZero();
+  assemble(dt, 1.0, true);
+  const int n = model_.num_nodes;
+  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(6 * n, 6 * n);
+  for (int i = 0; i < n; ++i) {
+    h.block<6, 6>(6 * i, 6 * i) = hessian_.diag[i];
+    if (i > 0) {
+      h.block<6, 6>(6 * i, 6 * (i - 1)) = hessian_.lower[i];
+      h.block<6, 6>(6 * (i - 1), 6 * i) = hessian_.lower[i].transpose();
+    }
+  }
+  return h;
+}
+
+Eigen::VectorXd RodSystem::dense_gradient(double dt) {
+  step_start_x_ = state_.position;
+  step_start_v_ = state_.velocity;
+  step_start_w_ = state_.angular_velocity;
+  for (auto& t : theta_acc_) t.setZero();
+  assemble(dt, 1.0, false);
+  Eigen::VectorXd g(6 * model_.num_nodes);
+  for (int i = 0; i < model_.num_nodes; ++i) g.segment<6>(6 * i) = gradient_[i];
+  return g;
+}
+
+}  // namespace endoarch
