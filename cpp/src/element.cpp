@@ -192,19 +192,23 @@ double element_energy_gradient_hessian(const ElementParams& p, const Vec3& x0, c
   }
   if (!hessian) return energy;
 
-  // Material part: (1/l) (B_g^T C_g B_g + B_k^T C_k B_k), with l*J = B.
-  Eigen::Matrix<double, 3, 12> bg, bk;
-  bg.block<3, 3>(0, 0) = -k.rm.transpose();
-  bg.block<3, 3>(0, 3) = db_dtheta.leftCols<3>();
-  bg.block<3, 3>(0, 6) = k.rm.transpose();
-  bg.block<3, 3>(0, 9) = db_dtheta.rightCols<3>();
-  bk.setZero();
-  bk.block<3, 3>(0, 3) = dpsi.leftCols<3>();
-  bk.block<3, 3>(0, 9) = dpsi.rightCols<3>();
+  // Material part: (1/l) (B_g^T C_g B_g + B_k^T C_k B_k) with B_g = [-R_m^T, Bt0, R_m^T, Bt1] and
+  // B_k = [0, dpsi0, 0, dpsi1]. The shared columns are multiplied once (3x9 and 3x6) and scattered.
+  Eigen::Matrix<double, 3, 9> xg;
+  xg << k.rm.transpose(), db_dtheta;
+  const Eigen::Matrix<double, 3, 9> cxg = p.c_gamma.asDiagonal() * xg;
+  const Eigen::Matrix<double, 9, 9> yg = xg.transpose().lazyProduct(cxg) / l;
+  const Eigen::Matrix<double, 3, 6> cdpsi = p.c_kappa.asDiagonal() * dpsi;
+  Mat6 h_tt = (dpsi.transpose() * cdpsi) / l + yg.block<6, 6>(3, 3);
+  const Mat3 yrr = yg.block<3, 3>(0, 0);
+  const Eigen::Matrix<double, 3, 6> yrt = yg.block<3, 6>(0, 3);
   Mat12& h = *hessian;
-  h.noalias() = (bg.transpose() * p.c_gamma.asDiagonal() * bg +
-                 bk.transpose() * p.c_kappa.asDiagonal() * bk) /
-                l;
+  h.block<3, 3>(0, 0) = yrr;
+  h.block<3, 3>(0, 6) = -yrr;
+  h.block<3, 3>(6, 0) = -yrr;
+  h.block<3, 3>(6, 6) = yrr;
+  // position-rotation coupling from the material part: (-R, +R) rows times (theta0, theta1)
+  Eigen::Matrix<double, 3, 6> h_at = yrt;
 
   // Geometric part of the stretch/shear term: n . d^2 b.
   // (a) theta-theta: F(s) = n . R(s)^T d = s^T P s / |s|^2.
@@ -218,19 +222,19 @@ double element_energy_gradient_hessian(const ElementParams& p, const Vec3& x0, c
   const double f = n.dot(k.b);
   const Vec4 gf = 2.0 * (pm * k.s - f * k.s) / ss;
   const Mat4 hf = 2.0 * (pm - f * Mat4::Identity() - k.s * gf.transpose() - gf * k.s.transpose()) / ss;
-  Mat6 h_tt = ds.transpose() * hf * ds;
+  h_tt += ds.transpose() * hf * ds;
   h_tt.block<3, 3>(0, 0).diagonal().array() -= 0.25 * gf.dot(as_wxyz(k.q0));
   h_tt.block<3, 3>(3, 3).diagonal().array() -= 0.25 * gf.dot(as_wxyz(k.q1));
   // (b) position-rotation: d/dtheta (R_m n), sign - for node 0, + for node 1.
-  const Eigen::Matrix<double, 3, 6> h_at = d_rot_times(k.s, n, rn) * ds;
-  h.block<3, 3>(0, 3) -= h_at.leftCols<3>();
-  h.block<3, 3>(0, 9) -= h_at.rightCols<3>();
-  h.block<3, 3>(6, 3) += h_at.leftCols<3>();
-  h.block<3, 3>(6, 9) += h_at.rightCols<3>();
-  h.block<3, 3>(3, 0) -= h_at.leftCols<3>().transpose();
-  h.block<3, 3>(9, 0) -= h_at.rightCols<3>().transpose();
-  h.block<3, 3>(3, 6) += h_at.leftCols<3>().transpose();
-  h.block<3, 3>(9, 6) += h_at.rightCols<3>().transpose();
+  h_at += d_rot_times(k.s, n, rn) * ds;
+  h.block<3, 3>(0, 3) = -h_at.leftCols<3>();
+  h.block<3, 3>(0, 9) = -h_at.rightCols<3>();
+  h.block<3, 3>(6, 3) = h_at.leftCols<3>();
+  h.block<3, 3>(6, 9) = h_at.rightCols<3>();
+  h.block<3, 3>(3, 0) = -h_at.leftCols<3>().transpose();
+  h.block<3, 3>(9, 0) = -h_at.rightCols<3>().transpose();
+  h.block<3, 3>(3, 6) = h_at.leftCols<3>().transpose();
+  h.block<3, 3>(9, 6) = h_at.rightCols<3>().transpose();
 
   // Geometric part of the twist/bending term: m . d^2 psi = sym(dpsi^T [M(-psi, m), M(psi, m)])
   // with w^T DJ_r^{-1}(p)[u] v = u^T M(p, w) v.
@@ -240,10 +244,10 @@ double element_energy_gradient_hessian(const ElementParams& p, const Vec3& x0, c
   const Mat6 kk = dpsi.transpose() * mm;
   h_tt += 0.5 * (kk + kk.transpose());
 
-  h.block<3, 3>(3, 3) += h_tt.block<3, 3>(0, 0);
-  h.block<3, 3>(3, 9) += h_tt.block<3, 3>(0, 3);
-  h.block<3, 3>(9, 3) += h_tt.block<3, 3>(3, 0);
-  h.block<3, 3>(9, 9) += h_tt.block<3, 3>(3, 3);
+  h.block<3, 3>(3, 3) = h_tt.block<3, 3>(0, 0);
+  h.block<3, 3>(3, 9) = h_tt.block<3, 3>(0, 3);
+  h.block<3, 3>(9, 3) = h_tt.block<3, 3>(3, 0);
+  h.block<3, 3>(9, 9) = h_tt.block<3, 3>(3, 3);
   return energy;
 }
 

@@ -5,7 +5,7 @@
 
 #include "endoarch/rod.hpp"
 
-#include <Eigen/Cholesky>
+#include <Eigen/LU>
 #include <vector>
 
 namespace endoarch {
@@ -23,18 +23,28 @@ struct BlockTridiagonal {
 
 // A = L D L^T with unit block-lower-bidiagonal L and block-diagonal D:
 //   D_0 = A_00,  W_i = D_{i-1}^{-1} A_{i-1,i},  D_i = A_ii - A_{i,i-1} W_i.
-// Each D_i is factored by a fixed-size Cholesky; factor() returns false (and leaves the
-// failing block index in failed_block()) when some D_i is not positive definite, which is how
-// the Newton solver detects an indefinite Hessian and regularises it.
+// Each D_i is inverted explicitly (by 3x3 blocks, see spd_inverse; the 6x6 products then
+// vectorise well); factor() returns false (and leaves the failing block index in failed_block()) when some
+// D_i is not positive definite, which is how the Newton solver detects an indefinite Hessian and
+// regularises it.
+// Inverse of a symmetric positive definite 6x6 matrix by Cholesky; false if not positive definite.
+bool spd_inverse(const Mat6& a, Mat6& inverse);
+
 class BlockTridiagonalLDLT {
  public:
   void resize(int num_blocks);
   bool factor(const BlockTridiagonal& a);
-  void solve(const std::vector<Vec6>& b, std::vector<Vec6>& x) const;  // x may alias b
+  // x = A^{-1} b (x may alias b). Multiplying by explicit 6x6 inverses leaves a residual ~10x
+  // that of triangular solves on these ill-conditioned systems (EA l^2 / EI ~ 1e5), so one step of
+  // iterative refinement (one product, one more O(N) substitution) follows.
+  void solve(const std::vector<Vec6>& b, std::vector<Vec6>& x);
   int failed_block() const { return failed_block_; }
 
  private:
-  std::vector<Eigen::LLT<Mat6>> d_;  // factored D_i
+  void substitute(std::vector<Vec6>& x) const;  // in place
+  std::vector<Mat6> diag_;            // copy of A_ii for the refinement residual
+  std::vector<Vec6> rhs_, residual_;
+  std::vector<Mat6> d_inv_;           // D_i^{-1}
   std::vector<Mat6> w_;               // W_i (w_[0] unused)
   std::vector<Mat6> lower_;           // copy of A_{i,i-1} for the forward pass
   int failed_block_ = -1;

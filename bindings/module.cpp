@@ -1,0 +1,12 @@
+// endoarch._core: the pybind11 module. One binding file per core topic; this file only
+// assembles them. numpy arrays in and out, float64, SI units.
+#include <pybind11/pybind11.h>
+
+namespace py = pybind11;
+
+void bind_rod(py::module_& m);
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "endoarch C++ core (SI units: m, kg, s, N, Pa, rad)";
+  bind_rod(m);
+}
