@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# All tests: the C++ solver tests (GoogleTest via ctest) and the Python tests (pytest) against the
+# installed package. Run scripts/setup.sh first.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python=${PYTHON:-python3}
+
+generator=""
+command -v ninja >/dev/null 2>&1 && generator="-G Ninja"
+cmake -S . -B build/ctest $generator -DCMAKE_BUILD_TYPE=Release -DENDOARCH_BUILD_TESTS=ON >/dev/null
+cmake --build build/ctest --parallel "$(nproc)"
+ctest --test-dir build/ctest --output-on-failure
+
+# pytest from the repository root imports the installed endoarch (python/ is not on sys.path).
+"$python" -m pytest tests/python -q
