@@ -21,6 +21,7 @@ const char* to_string(SolveStatus status) {
     case SolveStatus::NonFinite: return "non-finite value (NaN or Inf) in the rod state or forces";
     case SolveStatus::LinearSolveFailed: return "the linear solve failed (matrix not positive definite even after regularisation)";
     case SolveStatus::LineSearchFailed: return "the line search found no decrease of the potential";
+    case SolveStatus::LeftLumen: return "a collision point is outside the vessel lumen, beyond the reach of the distance field";
   }
   return "unknown";
 }
@@ -55,6 +56,8 @@ RodSystem::RodSystem(RodModel model) : model_(std::move(model)) {
   trial_q_ = state_.orientation;
   trial_theta_.assign(n, Vec3::Zero());
   diag_backup_.assign(n, Mat6::Zero());
+  solve_in_.assign(n, Vec6::Zero());
+  solve_out_.assign(n, Vec6::Zero());
   chord_.resize(n - 1);
 }
 
@@ -137,25 +140,201 @@ void RodSystem::apply_clamps(double fraction) {
   }
 }
 
+void RodSystem::set_active_begin(int first) {
+  if (first < 0 || first > model_.num_nodes - 2)
+    throw std::out_of_range("active_begin " + std::to_string(first) + " out of range [0, " +
+                            std::to_string(model_.num_nodes - 2) + "]");
+  if (first == first_) return;
+  first_ = first;
+  // vectors keep their capacity: no allocation after construction
+  hessian_.resize(model_.num_nodes - first_);
+  btd_.resize(model_.num_nodes - first_);
+}
+
+void RodSystem::set_node_pose(int node, const Pose& pose, const Vec3& velocity) {
+  check_node(node);
+  state_.position[node] = pose.position;
+  state_.orientation[node] = pose.orientation.normalized();
+  state_.velocity[node] = velocity;
+  state_.angular_velocity[node].setZero();
+}
+
+void RodSystem::set_wall(std::shared_ptr<const Wall> wall, const ContactParams& params,
+                         std::vector<CollisionPoint> points) {
+  params.validate();
+  for (const auto& c : points)
+    if (c.element < 0 || c.element >= model_.num_elements() || !(c.t >= 0.0 && c.t <= 1.0) || !(c.radius >= 0.0))
+      throw std::invalid_argument("collision point out of range (element, t in [0, 1], radius >= 0)");
+  wall_ = std::move(wall);
+  contact_params_ = params;
+  points_ = std::move(points);
+  contact_.assign(points_.size(), ContactState());
+  point_abscissa_.resize(points_.size());
+  for (size_t k = 0; k < points_.size(); ++k) {
+    const int e = points_[k].element;
+    point_abscissa_[k] = model_.abscissa[e] + points_[k].t * (model_.abscissa[e + 1] - model_.abscissa[e]);
+  }
+}
+
+void RodSystem::reset_contact_state() { contact_.assign(points_.size(), ContactState()); }
+
+Vec3 RodSystem::collision_point_position(int k) const {
+  const CollisionPoint& c = points_[k];
+  return (1.0 - c.t) * state_.position[c.element] + c.t * state_.position[c.element + 1];
+}
+
+int RodSystem::linearise_contacts() {
+  int escaped = 0;
+  for (size_t k = 0; k < points_.size(); ++k) {
+    ContactState& st = contact_[k];
+    st.lin_valid = false;
+    if (!point_in_contact_range(k)) continue;
+    const Vec3 p = collision_point_position(static_cast<int>(k));
+    const WallSample w = wall_->sample(p);
+    if (!w.valid) {
+      if (w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band
+      continue;                         // far inside the lumen: no wall within reach
+    }
+    st.lin_point = p;
+    st.lin_normal = w.normal;
+    st.lin_distance = w.distance;
+    st.lin_valid = true;
+  }
+  return escaped;
+}
+
+double RodSystem::contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const {
+  const CollisionPoint& c = points_[k];
+  const ContactState& st = contact_[k];
+  if (grad) grad->setZero();
+  if (hess) hess->setZero();
+  if (!st.lin_valid) return 0.0;
+  const double kn = contact_params_.normal_stiffness;
+  const Vec3& n = st.lin_normal;
+  double energy = 0.0;
+  // Normal: max(0, lambda - k_n g)^2 / (2 k_n) with the linearised gap.
+  const double gap = st.lin_distance + n.dot(p - st.lin_point) - c.radius;
+  const double fn = std::max(0.0, st.multiplier - kn * gap);
+  if (fn > 0.0) {
+    energy += 0.5 * fn * fn / kn;
+    if (grad) *grad -= fn * n;
+    if (hess) *hess += kn * n * n.transpose();
+  }
+  // Friction with the lagged normal force of the previous step.
+  const double mu_fn = contact_params_.friction * st.normal_force;
+  if (mu_fn > 0.0 && st.has_anchor) {
+    const double kt = contact_params_.tangential_stiffness;
+    const Mat3 pt = Mat3::Identity() - n * n.transpose();
+    const Vec3 u = pt * (p - st.anchor);
+    const double un = u.norm();
+    if (kt * un <= mu_fn) {  // stick
+      energy += 0.5 * kt * un * un;
+      if (grad) *grad += kt * u;
+      if (hess) *hess += kt * pt;
+    } else {  // slip
+      energy += mu_fn * (un - 0.5 * mu_fn / kt);
+      const Vec3 dir = u / un;
+      if (grad) *grad += mu_fn * dir;
+      if (hess) *hess += (mu_fn / un) * (pt - dir * dir.transpose());
+    }
+  }
+  return energy;
+}
+
+void RodSystem::update_contact_state() {
+  // After a converged solve: multiplier update with the linearised gap the solve used, the
+  // normal force, the anchor return mapping, and the outputs (with the true gap).
+  const double kn = contact_params_.normal_stiffness;
+  const double kt = contact_params_.tangential_stiffness;
+  for (size_t k = 0; k < points_.size(); ++k) {
+    ContactState& st = contact_[k];
+    if (!point_in_contact_range(k)) {
+      st = ContactState();
+      continue;
+    }
+    const Vec3 p = collision_point_position(static_cast<int>(k));
+    const WallSample w = wall_->sample(p);
+    st.position = p;
+    st.gap = w.distance - points_[k].radius;
+    st.normal = st.lin_valid ? st.lin_normal : w.normal;
+    double fn = 0.0;
+    if (st.lin_valid) {
+      const double lin_gap = st.lin_distance + st.lin_normal.dot(p - st.lin_point) - points_[k].radius;
+      fn = std::max(0.0, st.multiplier - kn * lin_gap);
+    }
+    st.multiplier = fn;
+    st.normal_force = fn;
+    st.active = fn > 0.0 || (w.valid && st.gap < contact_params_.alarm_distance);
+    st.tangential_force.setZero();
+    if (fn > 0.0) {
+      if (!st.has_anchor) {
+        st.anchor = p;
+        st.has_anchor = true;
+      }
+      const Mat3 pt = Mat3::Identity() - st.normal * st.normal.transpose();
+      const Vec3 u = pt * (p - st.anchor);
+      const double mu_fn = contact_params_.friction * fn;
+      Vec3 force = -kt * u;  // on the wire
+      if (force.norm() > mu_fn) {
+        force *= mu_fn / force.norm();
+        st.anchor = p + force / kt;  // slip: the anchor follows so that the force is on the cone
+      }
+      st.tangential_force = force;
+    } else {
+      st.has_anchor = false;
+    }
+  }
+}
+
+void RodSystem::contacts(std::vector<ContactRecord>& out) const {
+  out.clear();
+  for (size_t k = 0; k < contact_.size(); ++k) {
+    const ContactState& st = contact_[k];
+    if (!st.active) continue;
+    out.push_back({static_cast<int>(k), st.position, st.normal, st.normal_force, st.tangential_force, st.gap});
+  }
+}
+
 bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
   const int n = model_.num_nodes;
+  const int b0 = first_;  // node i <-> block i - b0
   if (with_hessian) hessian_.set_zero();
-  for (auto& g : gradient_) g.setZero();
+  for (int i = b0; i < n; ++i) gradient_[i].setZero();
   Vec12 ge;
   Mat12 he;
-  for (int e = 0; e < n - 1; ++e) {
+  for (int e = b0; e < n - 1; ++e) {
     element_energy_gradient_hessian(model_.elements[e], state_.position[e], state_.orientation[e],
                                     state_.position[e + 1], state_.orientation[e + 1], ge,
                                     with_hessian ? &he : nullptr, &chord_[e]);
     gradient_[e] += ge.head<6>();
     gradient_[e + 1] += ge.tail<6>();
     if (with_hessian) {
-      hessian_.diag[e] += he.topLeftCorner<6, 6>();
-      hessian_.diag[e + 1] += he.bottomRightCorner<6, 6>();
-      hessian_.lower[e + 1] += he.bottomLeftCorner<6, 6>();
+      hessian_.diag[e - b0] += he.topLeftCorner<6, 6>();
+      hessian_.diag[e + 1 - b0] += he.bottomRightCorner<6, 6>();
+      hessian_.lower[e + 1 - b0] += he.bottomLeftCorner<6, 6>();
     }
   }
-  for (int i = 0; i < n; ++i) {
+  if (wall_) {
+    Vec3 g;
+    Mat3 h;
+    for (size_t k = 0; k < points_.size(); ++k) {
+      const CollisionPoint& c = points_[k];
+      if (!point_in_contact_range(k)) continue;
+      const double e0 = contact_potential(static_cast<int>(k), collision_point_position(static_cast<int>(k)), &g,
+                                          with_hessian ? &h : nullptr);
+      if (e0 == 0.0) continue;
+      const int e = c.element;
+      const double w0 = 1.0 - c.t, w1 = c.t;
+      gradient_[e].head<3>() += w0 * g;
+      gradient_[e + 1].head<3>() += w1 * g;
+      if (with_hessian) {
+        hessian_.diag[e - b0].topLeftCorner<3, 3>() += w0 * w0 * h;
+        hessian_.diag[e + 1 - b0].topLeftCorner<3, 3>() += w1 * w1 * h;
+        hessian_.lower[e + 1 - b0].topLeftCorner<3, 3>() += w0 * w1 * h;
+      }
+    }
+  }
+  for (int i = b0; i < n; ++i) {
     const double m = model_.node_mass[i];
     const Vec3& inertia = model_.node_inertia[i];
     gradient_[i].head<3>() -= load_scale * (force_[i] + m * gravity_);
@@ -164,11 +343,11 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
       const Vec3 phi = log_quat(state_.orientation[i] * step_start_q_[i].conjugate());
       const Mat3 jl_inv = right_jacobian_inverse(-phi);
       const Mat3 rot = state_.orientation[i].toRotationMatrix();
-      const Vec3 m = load_scale * moment_[i];
-      gradient_[i].tail<3>() -= rot.transpose() * (jl_inv.transpose() * m);
+      const Vec3 mo = load_scale * moment_[i];
+      gradient_[i].tail<3>() -= rot.transpose() * (jl_inv.transpose() * mo);
       if (with_hessian) {
-        const Mat3 k = jl_inv.transpose() * right_jacobian_inverse_derivative(-phi, m);
-        hessian_.diag[i].bottomRightCorner<3, 3>() += rot.transpose() * (0.5 * (k + k.transpose())) * rot;
+        const Mat3 k = jl_inv.transpose() * right_jacobian_inverse_derivative(-phi, mo);
+        hessian_.diag[i - b0].bottomRightCorner<3, 3>() += rot.transpose() * (0.5 * (k + k.transpose())) * rot;
       }
     }
     if (dt > 0.0) {
@@ -179,44 +358,50 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
       gradient_[i].tail<3>() += inertia.cwiseProduct((th - h * step_start_w_[i]) / (h * h) +
                                                      (damping_rate / h) * th);
       if (with_hessian) {
-        hessian_.diag[i].topLeftCorner<3, 3>().diagonal().array() += m / (h * h) + damping_rate * m / h;
-        hessian_.diag[i].bottomRightCorner<3, 3>().diagonal() += inertia * (1.0 / (h * h) + damping_rate / h);
+        hessian_.diag[i - b0].topLeftCorner<3, 3>().diagonal().array() += m / (h * h) + damping_rate * m / h;
+        hessian_.diag[i - b0].bottomRightCorner<3, 3>().diagonal() += inertia * (1.0 / (h * h) + damping_rate / h);
       }
     }
   }
   bool finite = true;
-  for (int i = 0; i < n; ++i) {
+  for (int i = b0; i < n; ++i) {
+    const int k = i - b0;
     if (clamped_[i]) {
       gradient_[i].setZero();
       if (with_hessian) {
-        hessian_.diag[i].setIdentity();
-        if (i > 0) hessian_.lower[i].setZero();
-        if (i + 1 < n) hessian_.lower[i + 1].setZero();
+        hessian_.diag[k].setIdentity();
+        if (k > 0) hessian_.lower[k].setZero();
+        if (i + 1 < n) hessian_.lower[k + 1].setZero();
       }
-    }
-    else if (fixed_dofs_[i]) {
+    } else if (fixed_dofs_[i]) {
       for (int c = 0; c < 6; ++c) {
         if (!(fixed_dofs_[i] & (1u << c))) continue;
         gradient_[i](c) = 0.0;
         if (!with_hessian) continue;
-        hessian_.diag[i].row(c).setZero();
-        hessian_.diag[i].col(c).setZero();
-        hessian_.diag[i](c, c) = 1.0;
-        if (i > 0) hessian_.lower[i].row(c).setZero();
-        if (i + 1 < n) hessian_.lower[i + 1].col(c).setZero();
+        hessian_.diag[k].row(c).setZero();
+        hessian_.diag[k].col(c).setZero();
+        hessian_.diag[k](c, c) = 1.0;
+        if (k > 0) hessian_.lower[k].row(c).setZero();
+        if (i + 1 < n) hessian_.lower[k + 1].col(c).setZero();
       }
     }
     finite = finite && gradient_[i].allFinite();
   }
   if (with_hessian)
-    for (int i = 0; i < n && finite; ++i)
-      finite = hessian_.diag[i].allFinite() && hessian_.lower[i].allFinite();
+    for (int k = 0; k < hessian_.size() && finite; ++k)
+      finite = hessian_.diag[k].allFinite() && hessian_.lower[k].allFinite();
   return finite;
 }
 
 bool RodSystem::factor_and_solve(SolveReport& report) {
   const int n = model_.num_nodes;
-  for (int i = 0; i < n; ++i) delta_[i] = -gradient_[i];
+  const int b0 = first_;
+  const int blocks = n - b0;
+  // The solvers work on the active blocks (the first `blocks` slots of preallocated buffers);
+  // gradient and delta are indexed by node.
+  solve_in_.resize(blocks);
+  solve_out_.resize(blocks);
+  for (int i = b0; i < n; ++i) solve_in_[i - b0] = -gradient_[i];
   auto factor = [&]() {
     return linear_solver == LinearSolverKind::Cholmod ? cholmod_.factor(hessian_) : btd_.factor(hessian_);
   };
@@ -226,11 +411,11 @@ bool RodSystem::factor_and_solve(SolveReport& report) {
     // Indefinite Hessian (e.g. a compressed wire past buckling): shift the diagonal by a growing
     // fraction of itself (Levenberg-Marquardt) until it is positive definite.
     ++report.regularisations;
-    for (int i = 0; i < n; ++i) diag_backup_[i] = hessian_.diag[i];
+    for (int k = 0; k < blocks; ++k) diag_backup_[k] = hessian_.diag[k];
     for (double tau = 1e-8; tau <= 1e6 && !ok; tau *= 10.0) {
-      for (int i = 0; i < n; ++i) {
-        hessian_.diag[i] = diag_backup_[i];
-        for (int c = 0; c < 6; ++c) hessian_.diag[i](c, c) += tau * std::abs(diag_backup_[i](c, c)) + 1e-300;
+      for (int k = 0; k < blocks; ++k) {
+        hessian_.diag[k] = diag_backup_[k];
+        for (int c = 0; c < 6; ++c) hessian_.diag[k](c, c) += tau * std::abs(diag_backup_[k](c, c)) + 1e-300;
       }
       ok = factor();
     }
@@ -239,26 +424,36 @@ bool RodSystem::factor_and_solve(SolveReport& report) {
   if (!ok) return false;
   t0 = Clock::now();
   if (linear_solver == LinearSolverKind::Cholmod)
-    cholmod_.solve(delta_, delta_);
+    cholmod_.solve(solve_in_, solve_out_);
   else
-    btd_.solve(delta_, delta_);
+    btd_.solve(solve_in_, solve_out_);
   report.seconds_solve += seconds_since(t0);
-  for (const auto& d : delta_)
-    if (!d.allFinite()) return false;
+  // back to node indexing (delta_[i] for node i; inactive nodes get zero)
+  for (int i = n - 1; i >= b0; --i) delta_[i] = solve_out_[i - b0];
+  for (int i = 0; i < b0; ++i) delta_[i].setZero();
+  for (int i = b0; i < n; ++i)
+    if (!delta_[i].allFinite()) return false;
   return true;
 }
 
 double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x,
                         const std::vector<Quat>& q, const std::vector<Vec3>& theta) const {
-  // Internal energy + potential of the dead forces and moments + incremental inertia/drag terms.
+  // Internal energy + potential of the dead forces and moments + contact + incremental
+  // inertia/drag terms.
   const int n = model_.num_nodes;
   double phi = 0.0;
   ElementStrain st;
-  for (int e = 0; e < n - 1; ++e) {
+  for (int e = first_; e < n - 1; ++e) {
     element_strain(model_.elements[e], x[e], q[e], x[e + 1], q[e + 1], st);
     phi += st.energy;
   }
-  for (int i = 0; i < n; ++i) {
+  if (wall_)
+    for (size_t k = 0; k < points_.size(); ++k) {
+      const CollisionPoint& c = points_[k];
+      if (!point_in_contact_range(k)) continue;
+      phi += contact_potential(static_cast<int>(k), (1.0 - c.t) * x[c.element] + c.t * x[c.element + 1], nullptr, nullptr);
+    }
+  for (int i = first_; i < n; ++i) {
     const double m = model_.node_mass[i];
     phi -= load_scale * (force_[i] + m * gravity_).dot(x[i] - step_start_x_[i]);
     if (moment_[i].squaredNorm() > 0.0)
@@ -285,14 +480,14 @@ double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x
 // Applies only with at most one clamped node (the chain is integrated from it).
 bool RodSystem::chord_following_trial() {
   const int n = model_.num_nodes;
-  int root = 0, clamps = 0;
-  for (int i = 0; i < n; ++i)
-    if (clamped_[i]) {
-      root = i;
-      ++clamps;
+  int root = first_, clamps = 0;
+  for (int i = first_; i < n; ++i)
+    if (clamped_[i] || fixed_dofs_[i]) {
+      if (clamped_[i]) root = i;
+      clamps += clamped_[i] ? 1 : 2;  // fixed DOFs: the chain cannot be integrated freely
     }
   if (clamps > 1) return false;
-  for (int i = 0; i < n; ++i) {
+  for (int i = first_; i < n; ++i) {
     trial_q_[i] = (state_.orientation[i] * exp_quat(delta_[i].tail<3>())).normalized();
     trial_theta_[i] = theta_acc_[i] + delta_[i].tail<3>();
   }
@@ -305,7 +500,7 @@ bool RodSystem::chord_following_trial() {
     return mid_frame(trial_q_[e], trial_q_[e + 1]) * b;
   };
   for (int i = root + 1; i < n; ++i) trial_x_[i] = trial_x_[i - 1] + chord(i - 1);
-  for (int i = root - 1; i >= 0; --i) trial_x_[i] = trial_x_[i + 1] - chord(i);
+  for (int i = root - 1; i >= first_; --i) trial_x_[i] = trial_x_[i + 1] - chord(i);
   return true;
 }
 
@@ -313,6 +508,12 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
                               SolveReport& report) {
   const int n = model_.num_nodes;
   const double length_scale = model_.total_length;
+  for (int i = 0; i < first_; ++i) {
+    trial_x_[i] = state_.position[i];
+    trial_q_[i] = state_.orientation[i];
+    trial_theta_[i] = theta_acc_[i];
+  }
+  double phi_current = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
   for (int it = 0; it < options.max_iterations; ++it) {
     auto t0 = Clock::now();
     const bool finite = assemble(dt, load_scale, true);
@@ -321,29 +522,30 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     if (!factor_and_solve(report)) return SolveStatus::LinearSolveFailed;
 
     double gd = 0.0, step_norm = 0.0;
-    for (int i = 0; i < n; ++i) {
+    for (int i = first_; i < n; ++i) {
       gd += gradient_[i].dot(delta_[i]);
       step_norm = std::max({step_norm, delta_[i].head<3>().norm() / length_scale, delta_[i].tail<3>().norm()});
     }
     report.last_step_norm = step_norm;
 
     // Backtracking (Armijo) line search on the potential.
-    const double phi0 = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
+    const double phi0 = phi_current;  // the merit of the accepted trial of the last iteration
     double alpha = 1.0;
+    double phi = phi0;
     bool accepted = false;
     // Near the solution the decrease drowns in round-off: a tiny predicted decrease is accepted.
     const double roundoff = 1e-13 * (std::abs(phi0) + 1e-30);
     if (chord_following_trial()) {
-      const double phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
+      phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
       accepted = std::isfinite(phi) && (phi - phi0 <= 1e-4 * gd || std::abs(gd) <= roundoff);
     }
     for (int bt = 0; bt <= options.max_backtracks && !accepted; ++bt) {
-      for (int i = 0; i < n; ++i) {
+      for (int i = first_; i < n; ++i) {
         trial_x_[i] = state_.position[i] + alpha * delta_[i].head<3>();
         trial_q_[i] = (state_.orientation[i] * exp_quat(alpha * delta_[i].tail<3>())).normalized();
         trial_theta_[i] = theta_acc_[i] + alpha * delta_[i].tail<3>();
       }
-      const double phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
+      phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
       if (std::isfinite(phi) && (phi - phi0 <= 1e-4 * alpha * gd || std::abs(gd) <= roundoff)) {
         accepted = true;
         break;
@@ -351,12 +553,15 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
       alpha *= 0.5;
     }
     if (!accepted) {
-      if (step_norm < 1e3 * options.step_tolerance) return SolveStatus::Converged;
+      // The line search stalls in round-off (or on the kinks of a sampled wall) only near the
+      // solution: a small remaining step counts as converged.
+      if (step_norm < 100.0 * options.step_tolerance) return SolveStatus::Converged;
       return SolveStatus::LineSearchFailed;
     }
     state_.position.swap(trial_x_);
     state_.orientation.swap(trial_q_);
     theta_acc_.swap(trial_theta_);
+    phi_current = phi;
     ++report.iterations;
     if (step_norm < options.step_tolerance) return SolveStatus::Converged;
   }
@@ -367,18 +572,31 @@ SolveReport RodSystem::solve_static(int load_steps, const NewtonOptions& options
   if (load_steps < 1) throw std::invalid_argument("load_steps must be >= 1, got " + std::to_string(load_steps));
   SolveReport report;
   const RodState backup = state_;
+  const std::vector<ContactState> contact_backup = contact_;
   for (int i = 0; i < model_.num_nodes; ++i)
     clamp_start_[i] = Pose{state_.position[i], state_.orientation[i]};
   step_start_x_ = state_.position;  // reference of the force potential
   for (int k = 1; k <= load_steps; ++k) {
     const double lambda = static_cast<double>(k) / load_steps;
-    step_start_q_ = state_.orientation;  // moment potential: rotation since the load step began
     apply_clamps(lambda);
-    for (auto& t : theta_acc_) t.setZero();
-    report.status = newton(0.0, lambda, options, report);
-    if (!report.ok()) {
-      state_ = backup;
-      return report;
+    // With contact, repeat the solve with updated multipliers until the gaps settle.
+    const int rounds = wall_ ? 8 : 1;
+    for (int round = 0; round < rounds; ++round) {
+      step_start_q_ = state_.orientation;  // moment potential: rotation since the load step began
+      for (auto& t : theta_acc_) t.setZero();
+      if (wall_ && linearise_contacts() > 0) report.status = SolveStatus::LeftLumen;
+      else report.status = newton(0.0, lambda, options, report);
+      if (!report.ok()) {
+        state_ = backup;
+        contact_ = contact_backup;
+        return report;
+      }
+      if (!wall_) break;
+      update_contact_state();
+      double worst = 0.0;
+      for (const auto& c : contact_)
+        if (c.normal_force > 0.0) worst = std::max(worst, std::abs(c.gap));
+      if (worst < 1e-7) break;  // contact gaps within 0.1 um of closure
     }
     report.load_steps = k;
   }
@@ -397,13 +615,18 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   step_start_q_ = state_.orientation;
   step_start_v_ = state_.velocity;
   step_start_w_ = state_.angular_velocity;
+  // The wall, linearised at the start-of-step positions.
+  if (wall_ && linearise_contacts() > 0) {
+    report.status = SolveStatus::LeftLumen;
+    return report;
+  }
   // Predictor: constant velocity.
-  for (int i = 0; i < n; ++i) {
+  for (int i = first_; i < n; ++i) {
     theta_acc_[i] = dt * state_.angular_velocity[i];
     state_.position[i] += dt * state_.velocity[i];
     state_.orientation[i] = (state_.orientation[i] * exp_quat(theta_acc_[i])).normalized();
   }
-  for (int i = 0; i < n; ++i) {
+  for (int i = first_; i < n; ++i) {
     if (!clamped_[i]) continue;
     state_.position[i] = clamp_target_[i].position;
     state_.orientation[i] = clamp_target_[i].orientation;
@@ -415,10 +638,11 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     return report;
   }
   report.load_steps = 1;
-  for (int i = 0; i < n; ++i) {
+  for (int i = first_; i < n; ++i) {
     state_.velocity[i] = (state_.position[i] - step_start_x_[i]) / dt;
     state_.angular_velocity[i] = theta_acc_[i] / dt;
   }
+  if (wall_) update_contact_state();
   state_.time += dt;
   return report;
 }
@@ -426,7 +650,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
 double RodSystem::elastic_energy() const {
   double u = 0.0;
   ElementStrain st;
-  for (int e = 0; e < model_.num_nodes - 1; ++e) {
+  for (int e = first_; e < model_.num_nodes - 1; ++e) {
     element_strain(model_.elements[e], state_.position[e], state_.orientation[e],
                    state_.position[e + 1], state_.orientation[e + 1], st);
     u += st.energy;
@@ -436,7 +660,7 @@ double RodSystem::elastic_energy() const {
 
 double RodSystem::kinetic_energy() const {
   double t = 0.0;
-  for (int i = 0; i < model_.num_nodes; ++i) {
+  for (int i = first_; i < model_.num_nodes; ++i) {
     t += 0.5 * model_.node_mass[i] * state_.velocity[i].squaredNorm();
     t += 0.5 * state_.angular_velocity[i].dot(model_.node_inertia[i].cwiseProduct(state_.angular_velocity[i]));
   }
@@ -476,12 +700,14 @@ Eigen::MatrixXd RodSystem::dense_hessian(double dt) {
   for (auto& t : theta_acc_) t.setZero();
   assemble(dt, 1.0, true);
   const int n = model_.num_nodes;
-  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(6 * n, 6 * n);
-  for (int i = 0; i < n; ++i) {
-    h.block<6, 6>(6 * i, 6 * i) = hessian_.diag[i];
-    if (i > 0) {
-      h.block<6, 6>(6 * i, 6 * (i - 1)) = hessian_.lower[i];
-      h.block<6, 6>(6 * (i - 1), 6 * i) = hessian_.lower[i].transpose();
+  // Active blocks only (nodes first_..N-1).
+  const int blocks = n - first_;
+  Eigen::MatrixXd h = Eigen::MatrixXd::Zero(6 * blocks, 6 * blocks);
+  for (int k = 0; k < blocks; ++k) {
+    h.block<6, 6>(6 * k, 6 * k) = hessian_.diag[k];
+    if (k > 0) {
+      h.block<6, 6>(6 * k, 6 * (k - 1)) = hessian_.lower[k];
+      h.block<6, 6>(6 * (k - 1), 6 * k) = hessian_.lower[k].transpose();
     }
   }
   return h;

@@ -25,6 +25,7 @@
 #pragma once
 
 #include "endoarch/btd_solver.hpp"
+#include "endoarch/contact.hpp"
 #include "endoarch/element.hpp"
 #include "endoarch/rod.hpp"
 #include "endoarch/sparse_solver.hpp"
@@ -36,7 +37,7 @@ namespace endoarch {
 
 enum class LinearSolverKind { BlockTridiagonal, Cholmod };
 
-enum class SolveStatus { Converged, MaxIterations, NonFinite, LinearSolveFailed, LineSearchFailed };
+enum class SolveStatus { Converged, MaxIterations, NonFinite, LinearSolveFailed, LineSearchFailed, LeftLumen };
 const char* to_string(SolveStatus status);
 
 struct NewtonOptions {
@@ -94,6 +95,26 @@ class RodSystem {
   SolveReport solve_static(int load_steps, const NewtonOptions& options = NewtonOptions());
   SolveReport step(double dt, const NewtonOptions& options = NewtonOptions());
 
+  // Contact with a rigid wall along the given collision points (contact.hpp). nullptr removes it.
+  void set_wall(std::shared_ptr<const Wall> wall, const ContactParams& params,
+                std::vector<CollisionPoint> points);
+  const std::vector<CollisionPoint>& collision_points() const { return points_; }
+  // The contacts of the last step or static solve (points whose gap < alarm distance).
+  void contacts(std::vector<ContactRecord>& out) const;
+  // Collision points with material abscissa below s_min take no part in contact (the part of
+  // an inserted wire that is still outside the body).
+  void set_contact_min_abscissa(double s_min) { contact_min_abscissa_ = s_min; }
+  // Positions of the collision points (world, m).
+  Vec3 collision_point_position(int k) const;
+  void reset_contact_state();
+
+  // Only nodes [first, N) are simulated (the deployed part of an inserted wire); the nodes
+  // before are ignored by every solve. Changing it allocates nothing after construction.
+  void set_active_begin(int first);
+  int active_begin() const { return first_; }
+  // Write a node's pose and velocity directly (prescribed, not simulated nodes).
+  void set_node_pose(int node, const Pose& pose, const Vec3& velocity);
+
   double elastic_energy() const;
   double kinetic_energy() const;
   void element_strains(std::vector<ElementStrain>& out) const;
@@ -117,6 +138,12 @@ class RodSystem {
   SolveStatus newton(double dt, double load_scale, const NewtonOptions& options, SolveReport& report);
   void apply_clamps(double fraction);
   bool chord_following_trial();
+  // Contact potential of one point at position p (gradient and Hessian w.r.t. p when asked).
+  double contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const;
+  void update_contact_state();
+  // Sample the wall at the current collision points (start of a substep / contact round).
+  // Returns the number of points outside the lumen beyond the distance field's reach.
+  int linearise_contacts();
 
   RodModel model_;
   RodState state_;
@@ -130,12 +157,22 @@ class RodSystem {
   BlockTridiagonal hessian_;
   BlockTridiagonalLDLT btd_;
   CholmodSolver cholmod_;
-  std::vector<Vec6> gradient_, delta_;
+  std::vector<Vec6> gradient_, delta_, solve_in_, solve_out_;
   std::vector<Vec3> step_start_x_, theta_acc_, trial_x_, trial_theta_;
   std::vector<Quat> step_start_q_, trial_q_;
   std::vector<Vec3> step_start_v_, step_start_w_;
   std::vector<Mat6> diag_backup_;
   std::vector<ElementChord> chord_;
+  int first_ = 0;
+  std::shared_ptr<const Wall> wall_;
+  ContactParams contact_params_;
+  std::vector<CollisionPoint> points_;
+  std::vector<ContactState> contact_;
+  std::vector<double> point_abscissa_;
+  double contact_min_abscissa_ = -1.0;
+  bool point_in_contact_range(size_t k) const {
+    return points_[k].element >= first_ && point_abscissa_[k] >= contact_min_abscissa_;
+  }
 };
 
 }  // namespace endoarch

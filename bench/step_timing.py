@@ -1,0 +1,81 @@
+"""Wall time per control step (1/7.5 s of simulated time) of the J-tip wire moving with random
+actions inside a generated aortic arch, after at least 150 mm are inserted. Single thread.
+Reports the median and 95th percentile per step, control steps per second, the real-time
+factor, and the time split (assembly = elements + contact terms, factorisation, solve, rest =
+line searches, wall linearisation, bookkeeping). Ends with one JSON line of the figures.
+
+Target (issue: contact): at least 1000 control steps per second on one core with contact and
+friction on. The reference simulator (SOFA + BeamAdapter) needs 95-227 ms per control step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from endoarch.anatomy import AorticArch
+from endoarch.sim import CONTROL_PERIOD, Simulation, WireSpec
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=300, help="timed control steps")
+    parser.add_argument("--substeps", type=int, default=8)
+    parser.add_argument("--arch", default="I")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--newton-tolerance", type=float, default=1e-7, help="relative to the wire length")
+    args = parser.parse_args()
+
+    arch = AorticArch.generate(args.arch, args.seed)
+    t0 = time.perf_counter()
+    sim = Simulation(WireSpec.jtip_paper(), arch.lumen_mesh(), arch.insertion_point, arch.insertion_direction,
+                     substeps=args.substeps, newton_tolerance=args.newton_tolerance)
+    setup = time.perf_counter() - t0
+    rng = np.random.default_rng(0)
+    while sim.inserted_length < 150.0:  # insert 150 mm, steering randomly
+        sim.step(40.0, rng.uniform(-3.14, 3.14))
+    totals, split, failures = [], np.zeros(3), 0
+    iterations = []
+    for k in range(args.steps):
+        # random actions biased forward so the wire stays deep in the arch
+        v = rng.uniform(-40.0, 40.0) if sim.inserted_length > 150.0 else 40.0
+        try:
+            st = sim.step(v, rng.uniform(-3.14, 3.14))
+        except Exception as exc:  # a failed step is reported, the run goes on from a reset
+            failures += 1
+            print(f"step {k}: {exc}")
+            sim.reset()
+            continue
+        totals.append(st["seconds_total"])
+        iterations.append(st["newton_iterations"])
+        split += [st["seconds_assembly"], st["seconds_factor"], st["seconds_solve"]]
+        if (k + 1) % 100 == 0:
+            print(f"{k + 1} steps, median {np.median(totals) * 1e3:.2f} ms, inserted {sim.inserted_length:.0f} mm")
+    totals = np.array(totals)
+    total = totals.sum()
+    figures = {
+        "cores": os.cpu_count(),
+        "substeps": args.substeps,
+        "newton_tolerance": args.newton_tolerance,
+        "setup_seconds": round(setup, 2),
+        "median_ms_per_step": round(float(np.median(totals)) * 1e3, 3),
+        "p95_ms_per_step": round(float(np.percentile(totals, 95)) * 1e3, 3),
+        "steps_per_second": round(len(totals) / total, 1),
+        "real_time_factor": round(len(totals) * CONTROL_PERIOD / total, 1),
+        "newton_iterations_per_step": round(float(np.mean(iterations)), 2),
+        "split_assembly": round(split[0] / total, 3),
+        "split_factor": round(split[1] / total, 3),
+        "split_solve": round(split[2] / total, 3),
+        "split_rest": round(1 - split.sum() / total, 3),
+        "failed_steps": failures,
+        "deployed_nodes_at_end": sim._core.num_deployed_nodes,
+    }
+    print(json.dumps(figures))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,121 @@
+// Wire-wall contact: collision points along the wire, the wall as a signed distance (positive
+// inside the lumen), and the per-point incremental contact potential that the Newton solver adds
+// to the rod's (integrator.hpp). SI units.
+//
+// The wall is linearised per point at the start of each substep (as constraint-based solvers do):
+// g(p) = d(p0) + n0 . (p - p0) - r with the distance d(p0) and normal n0 sampled once. Within the
+// substep the potential is then smooth with an exact tangent, and one wall query per point per
+// substep suffices; the next substep re-linearises at the new position (error O(motion^2 / wall
+// radius), 0.05 mm for 0.7 mm of motion against a 10 mm radius wall).
+//
+// Normal (Signorini) contact by an augmented Lagrangian: with gap g and multiplier
+// lambda (warm-started from the previous substep, updated lambda <- max(0, lambda - k_n g) after
+// each solve), the potential is max(0, lambda - k_n g)^2 / (2 k_n): force max(0, lambda - k_n g)
+// along the wall normal, stiffness k_n n n^T. The multiplier, not k_n, makes the penetration small.
+//
+// Coulomb friction with a real stick/slip distinction by return mapping (Wriggers / Laursen):
+// each contact keeps an anchor on the wall; u = tangential part of (p - anchor). Trial force
+// k_t |u| <= mu f_n: stick (elastic potential k_t |u|^2 / 2); otherwise slip (potential
+// mu f_n (|u| - mu f_n / (2 k_t)), force mu f_n u/|u|), and after the step the anchor is pulled
+// along so that the force sits on the friction cone. f_n is lagged (the normal force at the start
+// of the substep) so that friction has a potential and Newton stays symmetric.
+//
+// A collision point p = (1 - t) x_e + t x_{e+1} touches only the two nodes of its element, so
+// every contact term lands in the (e, e), (e, e+1), (e+1, e+1) blocks: the system stays
+// block-tridiagonal.
+#pragma once
+
+#include "endoarch/rod.hpp"
+
+#include <memory>
+#include <vector>
+
+namespace endoarch {
+
+class VesselSdf;
+
+struct WallSample {
+  double distance;  // signed, positive inside the lumen, m
+  Vec3 normal;      // unit, pointing into the lumen
+  bool valid;       // false: the point is far from any wall (distance is a bound)
+};
+
+// The rigid wall as seen by the contact solver.
+class Wall {
+ public:
+  virtual ~Wall() = default;
+  virtual WallSample sample(const Vec3& p) const = 0;
+};
+
+// Half-space n . (p - origin) >= 0 (the lumen side); for the validation cases.
+class PlaneWall final : public Wall {
+ public:
+  PlaneWall(const Vec3& origin, const Vec3& normal);
+  WallSample sample(const Vec3& p) const override;
+
+ private:
+  Vec3 origin_, normal_;
+};
+
+// A vessel mesh through its narrow-band distance field (fast path) or the exact FCL path.
+class VesselWall final : public Wall {
+ public:
+  VesselWall(std::shared_ptr<const VesselSdf> sdf, bool exact);
+  WallSample sample(const Vec3& p) const override;
+  const std::shared_ptr<const VesselSdf>& sdf() const { return sdf_; }
+
+ private:
+  std::shared_ptr<const VesselSdf> sdf_;
+  bool exact_;
+};
+
+struct ContactParams {
+  double friction = 0.1;              // Coulomb mu
+  double normal_stiffness = 1e6;      // k_n, N/m (accuracy comes from the multiplier update)
+  double tangential_stiffness = 1e6;  // k_t, N/m (elastic slip in stick = f_t / k_t)
+  double alarm_distance = 0.5e-3;     // points farther than this (plus the motion bound) skip the potential, m
+  void validate() const;
+};
+
+// A material point on element `element` at parameter t in [0, 1] with the local wire radius.
+struct CollisionPoint {
+  int element = 0;
+  double t = 0.0;
+  double radius = 0.0;
+};
+
+// Points along the whole wire: at every node and in between, spaced at most tip_spacing within
+// tip_length of the tip and at most shaft_spacing elsewhere (so a chord cannot cut into the wall).
+std::vector<CollisionPoint> collision_points(const RodModel& model, double tip_length,
+                                             double tip_spacing, double shaft_spacing);
+
+// Per-point contact state and the last step's result.
+struct ContactState {
+  double multiplier = 0.0;       // lambda, N
+  double normal_force = 0.0;     // f_n at the end of the last step, N
+  Vec3 anchor = Vec3::Zero();    // stick point on the wall
+  bool has_anchor = false;
+  // linearisation of the wall for the current substep
+  Vec3 lin_point = Vec3::Zero();
+  Vec3 lin_normal = Vec3::Zero();
+  double lin_distance = 0.0;
+  bool lin_valid = false;
+  // results of the last step
+  Vec3 position = Vec3::Zero();
+  Vec3 normal = Vec3::Zero();
+  Vec3 tangential_force = Vec3::Zero();
+  double gap = 0.0;
+  bool active = false;
+};
+
+// Contact record for output.
+struct ContactRecord {
+  int point;               // index into the collision points
+  Vec3 position;           // m
+  Vec3 normal;             // into the lumen
+  double normal_force;     // N, >= 0
+  Vec3 tangential_force;   // N, on the wire
+  double gap;              // m, negative = penetration
+};
+
+}  // namespace endoarch

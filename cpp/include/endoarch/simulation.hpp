@@ -1,0 +1,92 @@
+// The guidewire simulation: a wire pushed and twisted at its proximal end through an insertion
+// point into a rigid vessel (the one object the Python layer drives). SI units.
+//
+// Insertion (like BeamAdapter's interventional controller, without re-meshing): the wire is
+// discretised once along its whole length; nodes keep their material abscissa s (from the
+// proximal end). With inserted length L_in, the material point s_ins = L - L_in sits at the
+// insertion point P. Nodes with s <= s_ins are outside the body: they are prescribed on the
+// insertion axis, x = P - (s_ins - s) d, oriented R_ins Rx(rotation), and not simulated; the
+// last of them is the clamped base of the simulated (deployed) part. As the wire advances, nodes
+// become free one by one (and are prescribed again when it is retracted). The rotation reaches
+// the deployed wire through that clamp, i.e. through the torsional stiffness GJ.
+#pragma once
+
+#include "endoarch/contact.hpp"
+#include "endoarch/integrator.hpp"
+
+#include <memory>
+#include <stdexcept>
+#include <vector>
+
+namespace endoarch {
+
+struct SimulationOptions {
+  int substeps = 8;                      // per control step
+  double max_translation_speed = 0.040;  // m/s (speeds are clipped to +-)
+  double max_rotation_speed = 3.14;      // rad/s
+  double tip_element_length = 1.5e-3;    // m, mechanical elements in the tip arc
+  double shaft_element_length = 4e-3;    // m, on the shaft
+  double tip_point_spacing = 0.5e-3;     // m, collision points in the distal tip_point_length
+  double tip_point_length = 20e-3;       // m
+  double shaft_point_spacing = 2e-3;     // m
+  double damping_rate = 5.0;             // 1/s, viscous drag (blood)
+  ContactParams contact;
+  // Newton step tolerance relative to the wire length: 1e-7 of 450 mm = 45 nm (the wall is a
+  // sampled field; round-off-level tolerances buy nothing).
+  NewtonOptions newton = {40, 1e-7, 30};
+  // A substep whose Newton solve fails is retried as two half steps, down to 2^-max_bisections of
+  // the substep (snap-through of the tip, sudden contact changes); only then the step fails.
+  int max_bisections = 4;
+  void validate() const;
+};
+
+// Raised when a step fails (Newton diverged or produced NaN); the simulation keeps the state of
+// the start of the failed control step and can be reset.
+struct SimulationError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+struct StepStats {
+  int newton_iterations = 0;
+  int bisections = 0;
+  double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
+};
+
+class Simulation {
+ public:
+  // wall may be nullptr (free space). insertion_direction must be non-zero.
+  Simulation(const WireSpec& wire, std::shared_ptr<const Wall> wall, const Vec3& insertion_point,
+             const Vec3& insertion_direction, const SimulationOptions& options = SimulationOptions());
+
+  void reset(double inserted_length = 0.0, double rotation = 0.0);
+  // Advance by `duration` seconds with the given (clipped) speeds; throws SimulationError.
+  StepStats step(double translation_speed, double rotation_speed, double duration);
+
+  double inserted_length() const { return inserted_length_; }
+  double rotation() const { return rotation_; }
+  double total_length() const { return rod_.model().total_length; }
+  Vec3 tip_position() const { return rod_.state().position.back(); }
+  // Deployed nodes, tip first, ending at the insertion point.
+  void wire_positions(std::vector<Vec3>& out) const;
+  // Collision points inside the body, tip first (positions, m).
+  void collision_positions(std::vector<Vec3>& out) const;
+  void contacts(std::vector<ContactRecord>& out) const { rod_.contacts(out); }
+  const RodSystem& rod() const { return rod_; }
+  const SimulationOptions& options() const { return options_; }
+  int num_deployed_nodes() const { return rod_.model().num_nodes - base_node_ - 1; }
+
+ private:
+  void place_outside_nodes(double speed);
+  bool advance(double dt, double v, double w, int depth, StepStats& stats, SolveReport& last);
+  Pose prescribed_pose(int node) const;
+
+  SimulationOptions options_;
+  RodSystem rod_;
+  Vec3 insertion_point_, insertion_direction_;
+  Quat insertion_frame_;
+  double inserted_length_ = 0.0, rotation_ = 0.0;
+  int base_node_ = -1;  // the clamped node (last one outside), -1 before the first placement
+  RodState start_state_;
+};
+
+}  // namespace endoarch

@@ -1,0 +1,64 @@
+#include "endoarch/contact.hpp"
+
+#include "endoarch/vessel.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace endoarch {
+
+PlaneWall::PlaneWall(const Vec3& origin, const Vec3& normal) : origin_(origin), normal_(normal) {
+  if (!origin.allFinite() || !normal.allFinite() || normal.norm() < 1e-12)
+    throw std::invalid_argument("plane wall: origin and normal must be finite, normal non-zero");
+  normal_.normalize();
+}
+
+WallSample PlaneWall::sample(const Vec3& p) const { return {normal_.dot(p - origin_), normal_, true}; }
+
+VesselWall::VesselWall(std::shared_ptr<const VesselSdf> sdf, bool exact) : sdf_(std::move(sdf)), exact_(exact) {
+  if (!sdf_) throw std::invalid_argument("vessel wall: distance field is null");
+}
+
+WallSample VesselWall::sample(const Vec3& p) const {
+  const DistanceSample s = exact_ ? sdf_->sample_exact(p) : sdf_->sample(p);
+  WallSample w{s.value, Vec3::Zero(), s.in_band};
+  const double g = s.gradient.norm();
+  if (s.in_band && g > 1e-12) w.normal = s.gradient / g;
+  else w.valid = false;
+  return w;
+}
+
+void ContactParams::validate() const {
+  auto positive = [](double v, const char* name) {
+    if (!(std::isfinite(v) && v > 0.0))
+      throw std::invalid_argument(std::string(name) + " must be a finite number > 0, got " + std::to_string(v));
+  };
+  if (!(std::isfinite(friction) && friction >= 0.0))
+    throw std::invalid_argument("friction must be a finite number >= 0, got " + std::to_string(friction));
+  positive(normal_stiffness, "normal_stiffness");
+  positive(tangential_stiffness, "tangential_stiffness");
+  positive(alarm_distance, "alarm_distance");
+}
+
+std::vector<CollisionPoint> collision_points(const RodModel& model, double tip_length,
+                                             double tip_spacing, double shaft_spacing) {
+  if (!(tip_spacing > 0.0) || !(shaft_spacing > 0.0) || !(tip_length >= 0.0))
+    throw std::invalid_argument("collision point spacings must be > 0 and tip_length >= 0");
+  std::vector<CollisionPoint> points;
+  const double tip_start = model.abscissa.back() - tip_length;
+  for (int e = 0; e < model.num_elements(); ++e) {
+    const double s0 = model.abscissa[e], s1 = model.abscissa[e + 1];
+    const double spacing = s1 > tip_start ? tip_spacing : shaft_spacing;
+    const int pieces = std::max(1, static_cast<int>(std::ceil((s1 - s0) / spacing - 1e-9)));
+    const double r0 = model.node_radius[e], r1 = model.node_radius[e + 1];
+    for (int k = 0; k < pieces; ++k) {
+      const double t = static_cast<double>(k) / pieces;
+      points.push_back({e, t, std::min(r0, r1)});
+    }
+  }
+  points.push_back({model.num_elements() - 1, 1.0, model.node_radius.back()});
+  return points;
+}
+
+}  // namespace endoarch

@@ -1,0 +1,193 @@
+#include "endoarch/simulation.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <sstream>
+
+namespace endoarch {
+
+namespace {
+
+void require_positive(double v, const char* name) {
+  if (!(std::isfinite(v) && v > 0.0))
+    throw std::invalid_argument(std::string(name) + " must be a finite number > 0, got " + std::to_string(v));
+}
+
+// Discretise each section by its target element length (arcs by the tip length).
+WireSpec with_element_counts(WireSpec spec, const SimulationOptions& o) {
+  for (auto& s : spec.sections)
+    if (s.num_elements <= 0) {
+      const double h = s.kind == Section::Kind::Arc ? o.tip_element_length : o.shaft_element_length;
+      s.num_elements = std::max(1, static_cast<int>(std::ceil(s.length / h - 1e-9)));
+    }
+  return spec;
+}
+
+Quat frame_from_direction(const Vec3& d) {
+  // Any frame with local x = d; the roll reference is fixed by this construction.
+  return Quat::FromTwoVectors(Vec3::UnitX(), d).normalized();
+}
+
+}  // namespace
+
+void SimulationOptions::validate() const {
+  if (substeps < 1) throw std::invalid_argument("substeps must be >= 1, got " + std::to_string(substeps));
+  require_positive(max_translation_speed, "max_translation_speed");
+  require_positive(max_rotation_speed, "max_rotation_speed");
+  require_positive(tip_element_length, "tip_element_length");
+  require_positive(shaft_element_length, "shaft_element_length");
+  require_positive(tip_point_spacing, "tip_point_spacing");
+  require_positive(shaft_point_spacing, "shaft_point_spacing");
+  if (!(damping_rate >= 0.0)) throw std::invalid_argument("damping_rate must be >= 0");
+  contact.validate();
+}
+
+Simulation::Simulation(const WireSpec& wire, std::shared_ptr<const Wall> wall, const Vec3& insertion_point,
+                       const Vec3& insertion_direction, const SimulationOptions& options)
+    : options_((options.validate(), options)),
+      rod_(build_rod_model(with_element_counts(wire, options), 0)),
+      insertion_point_(insertion_point),
+      insertion_direction_(insertion_direction) {
+  if (!insertion_point.allFinite()) throw std::invalid_argument("insertion_point must be finite");
+  if (!insertion_direction.allFinite() || insertion_direction.norm() < 1e-12)
+    throw std::invalid_argument("insertion_direction must be finite and non-zero");
+  insertion_direction_.normalize();
+  insertion_frame_ = frame_from_direction(insertion_direction_);
+  rod_.damping_rate = options_.damping_rate;
+  if (wall) {
+    const WallSample w = wall->sample(insertion_point_);
+    if (!(w.distance > 0.0))
+      throw std::invalid_argument("insertion_point lies outside the vessel lumen (signed distance " +
+                                  std::to_string(w.distance * 1e3) + " mm)");
+    rod_.set_wall(std::move(wall), options_.contact,
+                  collision_points(rod_.model(), options_.tip_point_length, options_.tip_point_spacing,
+                                   options_.shaft_point_spacing));
+  }
+  start_state_ = rod_.state();
+  reset();
+}
+
+Pose Simulation::prescribed_pose(int node) const {
+  // On the insertion axis, behind the insertion point by (s_ins - s), with the applied roll.
+  const double s_ins = total_length() - inserted_length_;
+  const double s = rod_.model().abscissa[node];
+  Pose p;
+  p.position = insertion_point_ - (s_ins - s) * insertion_direction_;
+  p.orientation = (insertion_frame_ * Quat(Eigen::AngleAxisd(rotation_, Vec3::UnitX()))).normalized();
+  return p;
+}
+
+void Simulation::place_outside_nodes(double speed) {
+  const RodModel& m = rod_.model();
+  const int n = m.num_nodes;
+  const double s_ins = total_length() - inserted_length_;
+  int base = 0;  // last node with s <= s_ins
+  while (base + 1 < n && m.abscissa[base + 1] <= s_ins + 1e-12) ++base;
+  base = std::min(base, n - 2);  // at least one element is always simulated
+  if (base != base_node_) {
+    if (base_node_ >= 0) rod_.unclamp(base_node_);
+    rod_.set_active_begin(base);
+    base_node_ = base;
+  }
+  const Vec3 velocity = speed * insertion_direction_;
+  for (int i = 0; i <= base; ++i) rod_.set_node_pose(i, prescribed_pose(i), velocity);
+  rod_.clamp(base, prescribed_pose(base));
+  rod_.set_contact_min_abscissa(s_ins);
+}
+
+void Simulation::reset(double inserted_length, double rotation) {
+  if (!(std::isfinite(inserted_length) && inserted_length >= 0.0 && inserted_length <= total_length()))
+    throw std::invalid_argument("inserted_length must lie in [0, total length]");
+  if (!std::isfinite(rotation)) throw std::invalid_argument("rotation must be finite");
+  rod_.set_state(start_state_);
+  rod_.reset_contact_state();
+  inserted_length_ = inserted_length;
+  rotation_ = rotation;
+  // Deployed part in its rest shape relative to the base: place every node from the rest shape
+  // transformed so that the base node's rest frame sits at its prescribed pose.
+  base_node_ = -1;
+  place_outside_nodes(0.0);
+  const RodModel& m = rod_.model();
+  const Pose base = prescribed_pose(base_node_);
+  const Quat to_world = base.orientation * m.rest_orientation[base_node_].conjugate();
+  RodState s = rod_.state();
+  for (int i = base_node_ + 1; i < m.num_nodes; ++i) {
+    s.position[i] = base.position + to_world * (m.rest_position[i] - m.rest_position[base_node_]);
+    s.orientation[i] = (to_world * m.rest_orientation[i]).normalized();
+    s.velocity[i].setZero();
+    s.angular_velocity[i].setZero();
+  }
+  rod_.set_state(s);
+}
+
+StepStats Simulation::step(double translation_speed, double rotation_speed, double duration) {
+  if (!std::isfinite(translation_speed)) throw std::invalid_argument("translation_speed must be finite");
+  if (!std::isfinite(rotation_speed)) throw std::invalid_argument("rotation_speed must be finite");
+  require_positive(duration, "duration");
+  const auto t0 = std::chrono::steady_clock::now();
+  const double v = std::clamp(translation_speed, -options_.max_translation_speed, options_.max_translation_speed);
+  const double w = std::clamp(rotation_speed, -options_.max_rotation_speed, options_.max_rotation_speed);
+  const double dt = duration / options_.substeps;
+  const RodState state0 = rod_.state();
+  const double length0 = inserted_length_, rotation0 = rotation_;
+  StepStats stats;
+  for (int k = 0; k < options_.substeps; ++k) {
+    SolveReport last;
+    if (!advance(dt, v, w, 0, stats, last)) {
+      // Back to the start of the control step.
+      inserted_length_ = length0;
+      rotation_ = rotation0;
+      place_outside_nodes(0.0);
+      rod_.set_state(state0);
+      std::ostringstream os;
+      os << "simulation step failed in substep " << k + 1 << " of " << options_.substeps << " (after "
+         << options_.max_bisections << " bisections): " << last.message();
+      throw SimulationError(os.str());
+    }
+  }
+  stats.seconds_total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return stats;
+}
+
+bool Simulation::advance(double dt, double v, double w, int depth, StepStats& stats, SolveReport& last) {
+  const double length0 = inserted_length_, rotation0 = rotation_;
+  const RodState before = rod_.state();
+  inserted_length_ = std::clamp(inserted_length_ + v * dt, 0.0, total_length());
+  rotation_ += w * dt;
+  place_outside_nodes((inserted_length_ - length0) / dt);
+  last = rod_.step(dt, options_.newton);
+  stats.newton_iterations += last.iterations;
+  stats.seconds_assembly += last.seconds_assembly;
+  stats.seconds_factor += last.seconds_factor;
+  stats.seconds_solve += last.seconds_solve;
+  if (last.ok()) return true;
+  if (depth >= options_.max_bisections) return false;
+  // rod_.step restored its state; undo the insertion increment and try two half steps.
+  inserted_length_ = length0;
+  rotation_ = rotation0;
+  place_outside_nodes(0.0);
+  rod_.set_state(before);
+  ++stats.bisections;
+  return advance(0.5 * dt, v, w, depth + 1, stats, last) && advance(0.5 * dt, v, w, depth + 1, stats, last);
+}
+
+void Simulation::wire_positions(std::vector<Vec3>& out) const {
+  out.clear();
+  const auto& x = rod_.state().position;
+  for (int i = rod_.model().num_nodes - 1; i > base_node_; --i) out.push_back(x[i]);
+  out.push_back(insertion_point_);
+}
+
+void Simulation::collision_positions(std::vector<Vec3>& out) const {
+  out.clear();
+  const double s_ins = total_length() - inserted_length_;
+  const auto& pts = rod_.collision_points();
+  for (int k = static_cast<int>(pts.size()) - 1; k >= 0; --k) {
+    const auto& c = pts[k];
+    const double s = rod_.model().abscissa[c.element] +
+                     c.t * (rod_.model().abscissa[c.element + 1] - rod_.model().abscissa[c.element]);
+    if (s >= s_ins) out.push_back(rod_.collision_point_position(k));
+  }
+}
+
+}  // namespace endoarch

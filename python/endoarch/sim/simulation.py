@@ -1,0 +1,117 @@
+"""The guidewire simulation in millimetres: the face the environments use.
+
+Units: this wrapper takes and returns millimetres (positions, lengths, speeds in mm/s) and
+radians, like the anatomy and the environments; the C++ core underneath is SI. The conversion
+uses the package's one constant, :data:`endoarch.sim.vessel.MM`, here and in
+:mod:`endoarch.sim.vessel` only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from endoarch import _core
+from endoarch.sim.vessel import MM, VesselMesh
+
+SimulationError = _core.SimulationError
+
+#: 7.5 Hz control, as in the paper.
+CONTROL_PERIOD = 1.0 / 7.5
+
+
+def _point_mm(value, name: str) -> np.ndarray:
+    p = np.asarray(value, dtype=np.float64)
+    if p.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must be finite, got {p}")
+    return p
+
+
+class Simulation:
+    """A guidewire pushed and twisted at its proximal end through ``insertion_point`` along
+    ``insertion_direction`` into a rigid vessel (``vessel_mesh``: a :class:`VesselMesh`, an object
+    with ``.vertices``/``.faces`` in mm such as ``AorticArch.lumen_mesh()``, or None for free
+    space).
+
+    ``step(translation_speed, rotation_speed, duration)`` in mm/s and rad/s (clipped to
+    ``max_translation_speed`` / ``max_rotation_speed``); a failed step raises
+    :class:`SimulationError` and leaves the state of the start of that control step; ``reset()``
+    starts again. The same inputs give bitwise the same outputs.
+    """
+
+    def __init__(self, wire_spec, vessel_mesh, insertion_point, insertion_direction, *,
+                 friction: float = 0.1, substeps: int = 8, max_translation_speed: float = 40.0,
+                 max_rotation_speed: float = 3.14, exact_contact: bool = False,
+                 tip_element_length: float = 1.5, shaft_element_length: float = 4.0,
+                 damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
+                 newton_tolerance: float = 1e-7):
+        for name, value in (("friction", friction), ("max_translation_speed", max_translation_speed),
+                            ("max_rotation_speed", max_rotation_speed), ("sdf_spacing", sdf_spacing)):
+            if not np.isfinite(value) or value < 0 or (value == 0 and name != "friction"):
+                raise ValueError(f"{name} must be a finite number {'>= 0' if name == 'friction' else '> 0'}, got {value}")
+        if not isinstance(substeps, (int, np.integer)) or substeps < 1:
+            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+        self.insertion_point = _point_mm(insertion_point, "insertion_point")
+        direction = _point_mm(insertion_direction, "insertion_direction")
+        norm = np.linalg.norm(direction)
+        if norm == 0:
+            raise ValueError("insertion_direction must be non-zero")
+        self.insertion_direction = direction / norm
+        if vessel_mesh is None:
+            self.vessel = None
+            field = None
+        else:
+            self.vessel = vessel_mesh if isinstance(vessel_mesh, VesselMesh) else VesselMesh.from_lumen_mesh(vessel_mesh)
+            field = self.vessel.distance_field(spacing_mm=sdf_spacing)
+        self.wire_spec = wire_spec
+        self._core = _core.Simulation(
+            wire_spec, field, exact_contact, list(self.insertion_point * MM), list(self.insertion_direction),
+            friction=float(friction), substeps=int(substeps), max_translation_speed=max_translation_speed * MM,
+            max_rotation_speed=float(max_rotation_speed), tip_element_length=tip_element_length * MM,
+            shaft_element_length=shaft_element_length * MM, damping_rate=float(damping_rate),
+            max_newton_iterations=int(max_newton_iterations), newton_tolerance=float(newton_tolerance))
+
+    def reset(self, inserted_length: float = 0.0, rotation: float = 0.0) -> None:
+        """Back to ``inserted_length`` mm inserted (rest shape) and ``rotation`` rad."""
+        self._core.reset(inserted_length * MM, rotation)
+
+    def step(self, translation_speed: float, rotation_speed: float, duration: float = CONTROL_PERIOD) -> dict:
+        """Advance ``duration`` s at ``translation_speed`` mm/s and ``rotation_speed`` rad/s.
+        Returns solver statistics (Newton iterations, seconds per phase)."""
+        if not (np.isfinite(translation_speed) and np.isfinite(rotation_speed)):
+            raise ValueError(f"speeds must be finite, got ({translation_speed}, {rotation_speed})")
+        return self._core.step(float(translation_speed) * MM, float(rotation_speed), float(duration))
+
+    def wire_positions(self) -> np.ndarray:
+        """Deployed nodes, tip first, ending at the insertion point, (N, 3) mm."""
+        return self._core.wire_positions() / MM
+
+    def collision_positions(self) -> np.ndarray:
+        """Collision points inside the body, tip first, (M, 3) mm."""
+        return self._core.collision_positions() / MM
+
+    @property
+    def tip_position(self) -> np.ndarray:
+        return self._core.tip_position / MM
+
+    @property
+    def inserted_length(self) -> float:
+        """mm, within [0, total_length]."""
+        return self._core.inserted_length / MM
+
+    @property
+    def total_length(self) -> float:
+        return self._core.total_length / MM
+
+    @property
+    def rotation(self) -> float:
+        """rad"""
+        return self._core.rotation
+
+    def contacts(self) -> dict:
+        """Contacts of the last step: ``position`` (K, 3) mm, ``normal`` (K, 3), ``normal_force``
+        (K,) N, ``tangential_force`` (K, 3) N on the wire, ``gap`` (K,) mm (negative = penetration)."""
+        c = self._core.contacts()
+        return {"position": c["position"] / MM, "normal": c["normal"], "normal_force": c["normal_force"],
+                "tangential_force": c["tangential_force"], "gap": c["gap"] / MM}

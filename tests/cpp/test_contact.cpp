@@ -1,0 +1,152 @@
+// Wire-wall contact and friction against closed-form answers (shared/reference/
+// validation_cases.md cases 7, 8, 9).
+#include "endoarch/integrator.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <memory>
+
+using namespace endoarch;
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+const double kEI = 60e9 * 0.25 * kPi * std::pow(0.445e-3, 4);  // sample wire, 1.8479e-3 N m^2
+
+// Inside of a torus about the z axis (centerline radius rc, tube radius rt): exact signed distance.
+class TorusWall final : public Wall {
+ public:
+  TorusWall(double rc, double rt) : rc_(rc), rt_(rt) {}
+  WallSample sample(const Vec3& p) const override {
+    const double rho = std::hypot(p.x(), p.y());
+    const Vec3 radial = rho > 0 ? Vec3(p.x() / rho, p.y() / rho, 0) : Vec3::UnitX();
+    const Vec3 centre = rc_ * radial;  // nearest centerline point
+    const Vec3 off = p - centre;
+    const double r = off.norm();
+    return {rt_ - r, r > 0 ? Vec3(-off / r) : Vec3::UnitZ(), true};
+  }
+
+ private:
+  double rc_, rt_;
+};
+
+}  // namespace
+
+TEST(Contact, Case7TipForceOnAFrictionlessPlane) {
+  // Tip pushed onto a plane by delta: F = 3 EI delta / L^3 = 5.5437e-3 N (L = 100 mm, delta = 1 mm).
+  const double length = 0.1, delta = 1e-3, r = 0.445e-3;
+  RodSystem rod(build_rod_model(WireSpec::straight_sample(length), 20));
+  rod.clamp(0, Pose{});
+  ContactParams params;
+  params.friction = 0.0;
+  // Lumen side y <= r - delta: the free tip (y = 0) would penetrate by delta.
+  auto wall = std::make_shared<PlaneWall>(Vec3(0, r - delta, 0), Vec3(0, -1, 0));
+  rod.set_wall(wall, params, {CollisionPoint{19, 1.0, r}});
+  const SolveReport rep = rod.solve_static(1);
+  ASSERT_TRUE(rep.ok()) << rep.message();
+  std::vector<ContactRecord> contacts;
+  rod.contacts(contacts);
+  ASSERT_EQ(contacts.size(), 1u);
+  // Linear theory; the geometrically exact answer differs by O((delta/L)^2) = 1e-4.
+  EXPECT_NEAR(contacts[0].normal_force, 3 * kEI * delta / std::pow(length, 3), 0.005 * 5.5437e-3);
+  EXPECT_NEAR(contacts[0].normal_force, 5.5437e-3, 0.005 * 5.5437e-3);
+  EXPECT_NEAR(rod.state().position.back().y(), -delta, 1e-7);  // penetration < 0.1 um
+  EXPECT_LT(std::abs(contacts[0].gap), 1e-7);
+}
+
+namespace {
+
+// A free 20 mm rod lying along the slope of a plane tilted by alpha, gravity on; returns the
+// tip velocity along the slope after `seconds` and the mean acceleration over the last half.
+void slide_on_incline(double alpha_deg, double mu, double seconds, double& velocity, double& accel) {
+  const double r = 0.445e-3, alpha = alpha_deg * kPi / 180.0, dt = 1e-3;
+  RodSystem rod(build_rod_model(WireSpec::straight_sample(0.02), 10));
+  RodState s = rod.state();
+  for (auto& x : s.position) x.y() = r;  // resting on the plane y = 0
+  rod.set_state(s);
+  rod.damping_rate = 0.0;
+  rod.set_gravity(9.81 * Vec3(std::sin(alpha), -std::cos(alpha), 0));  // slope = +x
+  ContactParams params;
+  params.friction = mu;
+  rod.set_wall(std::make_shared<PlaneWall>(Vec3::Zero(), Vec3::UnitY()), params,
+               collision_points(rod.model(), 0.0, 1e-3, 1e-3));
+  const int steps = static_cast<int>(seconds / dt + 0.5);
+  double v_half = 0.0;
+  for (int k = 1; k <= steps; ++k) {
+    const SolveReport rep = rod.step(dt);
+    ASSERT_TRUE(rep.ok()) << rep.message();
+    if (k == steps / 2) v_half = rod.state().velocity.back().x();
+  }
+  velocity = rod.state().velocity.back().x();
+  accel = (velocity - v_half) / (seconds / 2);
+}
+
+}  // namespace
+
+TEST(Contact, Case8StickOrSlipOnAnIncline) {
+  // mu = 0.3: sticks iff tan(alpha) <= mu (critical 16.70 deg); at 20 deg it slides with
+  // a = g (sin alpha - mu cos alpha) = 0.5897 m/s^2.
+  double v, a;
+  slide_on_incline(15.0, 0.3, 0.2, v, a);
+  EXPECT_LT(std::abs(v), 1e-5) << "15 deg must stick";  // the first (friction-free) step alone gives 0.0025 m/s
+  slide_on_incline(20.0, 0.3, 0.2, v, a);
+  EXPECT_NEAR(a, 0.5897, 0.01 * 0.5897) << "20 deg must slide";
+  EXPECT_GT(v, 0.1);
+}
+
+TEST(Contact, Case9StraightWireInACurvedTube) {
+  // Planar torus, Rc = 50 mm, rt = 1 mm, clearance c = rt - r: a straight-at-rest wire lies on the
+  // outer wall with curvature 1 / (Rc + c), bending moment EI / (Rc + c) = 0.036552 N m.
+  const double rc = 0.05, rt = 1e-3, r = 0.445e-3;
+  // Three quarters of a turn, clamped tangent to the outer wall at phi = 0 (no load from the clamp
+  // if the wire conforms); the free distal end cannot carry a moment, so it springs towards the
+  // inner side and presses its tip onto the outer wall. Away from that end zone the wire must lie
+  // on the outer wall with the curvature of the wall.
+  const double ro = rc + rt - r;  // radius of the outer-wall contact line
+  const double length = 1.5 * kPi * ro;
+  const int ne = 120;
+  RodSystem rod(build_rod_model(WireSpec::straight_sample(length), ne));
+  RodState s = rod.state();
+  for (int i = 0; i <= ne; ++i) {  // start on the centerline circle, tangent to it
+    const double phi = rod.model().abscissa[i] / ro;
+    s.position[i] = Vec3(rc * std::cos(phi), rc * std::sin(phi), 0);
+    s.orientation[i] = Quat(Eigen::AngleAxisd(phi + kPi / 2, Vec3::UnitZ()));
+  }
+  s.position[0] = Vec3(ro, 0, 0);
+  rod.set_state(s);
+  rod.clamp(0, Pose{Vec3(ro, 0, 0), s.orientation[0]});
+  ContactParams params;
+  params.friction = 0.0;
+  rod.set_wall(std::make_shared<TorusWall>(rc, rt), params, collision_points(rod.model(), 0.0, 1e-3, 1e-3));
+  const SolveReport rep = rod.solve_static(1);
+  ASSERT_TRUE(rep.ok()) << rep.message();
+  std::vector<ElementStrain> strains;
+  rod.element_strains(strains);
+  const double expected = kEI / ro;
+  EXPECT_NEAR(expected, 0.036552, 1e-5);
+  for (int e = 0; e < ne / 2; ++e) {  // first half: far from the free end
+    const double m = strains[e].moment.tail<2>().norm();
+    EXPECT_NEAR(m, expected, 0.002 * expected) << "element " << e;
+  }
+  for (int i = 0; i <= ne / 2; ++i) {
+    const Vec3& x = rod.state().position[i];
+    EXPECT_NEAR(std::hypot(x.x(), x.y()), ro, 1e-6) << "node " << i;  // on the outer wall
+  }
+
+  // A wire whose rest shape IS the centerline arc feels no contact force at all.
+  std::vector<Vec3> pos;
+  std::vector<Quat> quat;
+  for (int i = 0; i <= ne; ++i) {
+    const double phi = (0.5 * kPi) * i / ne;
+    pos.emplace_back(rc * std::cos(phi), rc * std::sin(phi), 0);
+    quat.emplace_back(Eigen::AngleAxisd(phi + kPi / 2, Vec3::UnitZ()));
+  }
+  RodSystem arc(build_rod_model_from_rest_shape(pos, quat, WireSpec::straight_sample(1.0).sections[0]));
+  arc.set_wall(std::make_shared<TorusWall>(rc, rt), params, collision_points(arc.model(), 0.0, 1e-3, 1e-3));
+  for (int k = 0; k < 20; ++k) ASSERT_TRUE(arc.step(2e-3).ok());
+  std::vector<ContactRecord> contacts;
+  arc.contacts(contacts);
+  for (const auto& c : contacts) EXPECT_EQ(c.normal_force, 0.0);
+  EXPECT_LT(arc.kinetic_energy() + arc.elastic_energy(), 1e-20);
+}

@@ -1,0 +1,130 @@
+// Insertion and rotation at the proximal end (validation cases 12 and 13).
+#include "endoarch/simulation.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <memory>
+
+using namespace endoarch;
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+const double kControl = 1.0 / 7.5;
+
+Simulation free_jtip(int substeps) {
+  SimulationOptions o;
+  o.substeps = substeps;
+  return Simulation(WireSpec::jtip_paper(), nullptr, Vec3(0.01, -0.02, 0.03), Vec3(0, 0, 1), o);
+}
+
+// Tip of the J-tip's rest shape, inserted by L_in along +z from the insertion point: the arc
+// (radius 12.1 mm, 72 deg) adds 11.508 mm axially and 8.361 mm laterally after the straight part.
+double expected_axial(double inserted) { return inserted - 15.205e-3 + 11.508e-3; }
+
+// Torus lumen about z (centerline radius rc, tube radius rt), exact signed distance.
+class TorusWall final : public Wall {
+ public:
+  TorusWall(double rc, double rt) : rc_(rc), rt_(rt) {}
+  WallSample sample(const Vec3& p) const override {
+    const double rho = std::hypot(p.x(), p.y());
+    const Vec3 off = p - rc_ * Vec3(p.x() / rho, p.y() / rho, 0);
+    const double r = off.norm();
+    return {rt_ - r, -off / r, true};
+  }
+
+ private:
+  double rc_, rt_;
+};
+
+}  // namespace
+
+TEST(Simulation, Case12InsertionIntoFreeSpaceGivesTheRestShape) {
+  Simulation sim = free_jtip(8);
+  for (int k = 0; k < 6; ++k) sim.step(0.04, 0.0, kControl);  // 6 x 5.33 mm = 32 mm
+  for (int k = 0; k < 4; ++k) sim.step(0.0, 0.0, kControl);   // settle
+  const double inserted = 6 * 0.04 * kControl;
+  EXPECT_NEAR(sim.inserted_length(), inserted, 1e-12);
+  const Vec3 tip = sim.tip_position() - Vec3(0.01, -0.02, 0.03);
+  EXPECT_NEAR(tip.z(), expected_axial(inserted), 1e-5);  // 0.01 mm
+  EXPECT_NEAR(std::hypot(tip.x(), tip.y()), 8.361e-3, 1e-5);
+  // deployed length = inserted length (polyline of the deployed nodes, tip first, to the insertion point)
+  std::vector<Vec3> wire;
+  sim.wire_positions(wire);
+  double arc = 0.0;
+  for (size_t i = 1; i < wire.size(); ++i) arc += (wire[i] - wire[i - 1]).norm();
+  EXPECT_NEAR(arc, inserted, 2e-5);  // chords of 1.5 mm elements on a 12.1 mm arc: -1.2e-5 m
+}
+
+TEST(Simulation, Case12IndependentOfSubstepsAndHistory) {
+  Simulation a = free_jtip(4), b = free_jtip(22), c = free_jtip(8);
+  for (int k = 0; k < 6; ++k) {
+    a.step(0.04, 0.0, kControl);
+    b.step(0.04, 0.0, kControl);
+  }
+  // c: a different history, insert further, pause, retract to the same inserted length
+  for (int k = 0; k < 9; ++k) c.step(0.04, 0.0, kControl);
+  c.step(0.0, 0.0, kControl);
+  for (int k = 0; k < 3; ++k) c.step(-0.04, 0.0, kControl);
+  for (Simulation* s : {&a, &b, &c})
+    for (int k = 0; k < 4; ++k) s->step(0.0, 0.0, kControl);
+  EXPECT_NEAR(a.inserted_length(), c.inserted_length(), 1e-12);
+  EXPECT_LT((a.tip_position() - b.tip_position()).norm(), 1e-6);
+  EXPECT_LT((a.tip_position() - c.tip_position()).norm(), 1e-6);
+  // back to zero: everything outside again, tip on the insertion axis at the insertion point
+  for (int k = 0; k < 12; ++k) c.step(-0.04, 0.0, kControl);
+  EXPECT_EQ(c.inserted_length(), 0.0);
+  EXPECT_LT((c.tip_position() - Vec3(0.01, -0.02, 0.03)).norm(), 2e-3);  // within one element
+}
+
+TEST(Simulation, RotationIsTransmittedThroughTheWire) {
+  Simulation sim = free_jtip(8);
+  for (int k = 0; k < 6; ++k) sim.step(0.04, 0.0, kControl);
+  const Vec3 before = sim.tip_position() - Vec3(0.01, -0.02, 0.03);
+  for (int k = 0; k < 10; ++k) sim.step(0.0, kPi / (10 * kControl), kControl);  // half a turn at 2.36 rad/s
+  for (int k = 0; k < 6; ++k) sim.step(0.0, 0.0, kControl);
+  const Vec3 after = sim.tip_position() - Vec3(0.01, -0.02, 0.03);
+  EXPECT_NEAR(sim.rotation(), kPi, 1e-12);
+  EXPECT_NEAR(after.x(), -before.x(), 1e-5);  // the J points the other way
+  EXPECT_NEAR(after.y(), -before.y(), 1e-5);
+  EXPECT_NEAR(after.z(), before.z(), 1e-5);
+}
+
+TEST(Simulation, Case13SubstepInvarianceInACurvedTube) {
+  // A slow push of a straight wire along a curved tube (torus, Rc = 50 mm, tube radius 2 mm): the
+  // configurations with 4 and 22 substeps per control step differ by < 0.1 wire radius
+  // frictionless and < 0.2 radius with mu = 0.1.
+  const double rc = 0.05, rt = 2e-3, r = 0.445e-3;
+  for (double mu : {0.0, 0.1}) {
+    std::vector<std::vector<Vec3>> shapes;
+    for (int substeps : {4, 22}) {
+      SimulationOptions o;
+      o.substeps = substeps;
+      o.contact.friction = mu;
+      WireSpec spec = WireSpec::straight_sample(0.3);
+      Simulation sim(spec, std::make_shared<TorusWall>(rc, rt), Vec3(rc, 0, 0), Vec3(0, 1, 0), o);
+      for (int k = 0; k < 12; ++k) sim.step(0.02, 0.0, kControl);  // 32 mm at 20 mm/s
+      for (int k = 0; k < 3; ++k) sim.step(0.0, 0.0, kControl);
+      std::vector<Vec3> x;
+      sim.wire_positions(x);
+      shapes.push_back(x);
+    }
+    ASSERT_EQ(shapes[0].size(), shapes[1].size());
+    double worst = 0.0;
+    for (size_t i = 0; i < shapes[0].size(); ++i) worst = std::max(worst, (shapes[0][i] - shapes[1][i]).norm());
+    EXPECT_LT(worst, (mu == 0.0 ? 0.1 : 0.2) * r) << "mu " << mu;
+  }
+}
+
+TEST(Simulation, BadInputIsRejected) {
+  EXPECT_THROW(Simulation(WireSpec::jtip_paper(), nullptr, Vec3::Zero(), Vec3::Zero()), std::invalid_argument);
+  EXPECT_THROW(Simulation(WireSpec::jtip_paper(), std::make_shared<TorusWall>(0.05, 2e-3), Vec3::Zero(), Vec3::UnitY()),
+               std::invalid_argument);  // insertion point outside the lumen
+  Simulation sim = free_jtip(4);
+  EXPECT_THROW(sim.step(std::nan(""), 0.0, kControl), std::invalid_argument);
+  EXPECT_THROW(sim.step(0.0, 0.0, -1.0), std::invalid_argument);
+  SimulationOptions o;
+  o.substeps = 0;
+  EXPECT_THROW(Simulation(WireSpec::jtip_paper(), nullptr, Vec3::Zero(), Vec3::UnitZ(), o), std::invalid_argument);
+}

@@ -1,0 +1,134 @@
+"""The guidewire simulation through Python (millimetres): insertion in a generated aortic arch,
+no tunnelling under random actions at full speed (validation case 14), determinism, threads,
+failures and bad input."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from endoarch.anatomy import AorticArch
+from endoarch.sim import Simulation, SimulationError, VesselMesh, WireSpec
+
+
+@pytest.fixture(scope="module")
+def arch_vessel(tmp_path_factory):
+    arch = AorticArch.generate("I", 1)
+    mesh = arch.lumen_mesh(cache_dir=tmp_path_factory.mktemp("meshes"))
+    return arch, VesselMesh.from_lumen_mesh(mesh)
+
+
+def make_sim(arch_vessel, **kw):
+    arch, vessel = arch_vessel
+    return Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction, **kw)
+
+
+def test_insertion_follows_the_aorta_and_reports_contacts(arch_vessel):
+    sim = make_sim(arch_vessel)
+    for _ in range(15):  # 15 x 5.33 mm = 80 mm
+        sim.step(40.0, 0.0)
+    assert sim.inserted_length == pytest.approx(15 * 40.0 / 7.5)
+    wire = sim.wire_positions()
+    assert wire.shape[1] == 3 and np.allclose(wire[-1], arch_vessel[0].insertion_point)
+    arc = np.linalg.norm(np.diff(wire, axis=0), axis=1).sum()
+    assert arc == pytest.approx(sim.inserted_length, abs=0.05)  # deployed length = inserted length
+    # inside the lumen: every collision point keeps at least (radius - 0.1 mm) from the wall
+    d, _ = arch_vessel[1].signed_distance_mm(sim.collision_positions())
+    assert d.min() > 0.35 - 0.1
+    c = sim.contacts()
+    assert set(c) == {"position", "normal", "normal_force", "tangential_force", "gap"}
+    assert np.all(c["normal_force"] >= 0)
+
+
+def test_case14_no_tunnelling_under_random_actions(arch_vessel):
+    # Random actions at the maximum speeds (40 mm/s, 180 deg/s): no collision point ever ends a
+    # control step outside the lumen by more than 0.1 mm.
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for episode in range(2):
+        sim = make_sim(arch_vessel)
+        for _ in range(60):
+            v = 40.0 * rng.choice([-1.0, 1.0, 1.0])
+            w = 3.14 * rng.choice([-1.0, 1.0])
+            sim.step(v, w)
+            d, _ = arch_vessel[1].signed_distance_mm(sim.collision_positions())
+            r = np.where(np.arange(len(d)) < 40, 0.35, 0.445)  # tip points first (0.5 mm spacing)
+            worst = max(worst, float(np.max(r - d)))
+    assert worst < 0.1, f"a collision point ended {worst:.3f} mm inside the wall"
+
+
+def test_same_inputs_give_bitwise_the_same_outputs(arch_vessel):
+    runs = []
+    for _ in range(2):
+        sim = make_sim(arch_vessel)
+        for k in range(12):
+            sim.step(40.0, 3.14 * np.sin(k))
+        runs.append(sim.wire_positions())
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_simulations_step_in_threads(arch_vessel):
+    results = {}
+
+    def run(key):
+        sim = make_sim(arch_vessel)
+        for _ in range(8):
+            sim.step(40.0, 1.0)
+        results[key] = sim.tip_position
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(2)]
+    [t.start() for t in threads]
+    [t.join() for t in threads]
+    np.testing.assert_array_equal(results[0], results[1])
+
+
+def test_speed_limits_and_inserted_length_bounds(arch_vessel):
+    sim = make_sim(arch_vessel)
+    sim.step(1000.0, 0.0)  # clipped to 40 mm/s
+    assert sim.inserted_length == pytest.approx(40.0 / 7.5)
+    for _ in range(3):
+        sim.step(-40.0, 0.0)
+    assert sim.inserted_length == 0.0
+    sim.step(0.0, 100.0, duration=1.0)  # clipped to 3.14 rad/s
+    assert sim.rotation == pytest.approx(3.14)
+
+
+def test_bad_input_raises_clear_errors(arch_vessel, tmp_path):
+    arch, vessel = arch_vessel
+    with pytest.raises(ValueError, match="outside the vessel lumen"):
+        Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point + np.array([0.0, 0.0, -60.0]),
+                   arch.insertion_direction)
+    with pytest.raises(ValueError, match="insertion_point"):
+        Simulation(WireSpec.jtip_paper(), vessel, [0.0, np.nan, 0.0], arch.insertion_direction)
+    with pytest.raises(ValueError, match="insertion_direction"):
+        Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="substeps"):
+        Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction, substeps=0)
+    sim = make_sim(arch_vessel)
+    with pytest.raises(ValueError, match="speeds must be finite"):
+        sim.step(np.nan, 0.0)
+    with pytest.raises(ValueError, match="duration"):
+        sim.step(1.0, 0.0, duration=-1.0)
+    # a non-watertight mesh: drop one face
+    open_mesh = (vessel.vertices_mm, vessel.faces[1:])
+    with pytest.raises(ValueError, match="watertight"):
+        VesselMesh.from_mm(*open_mesh)
+
+
+def test_a_failed_step_raises_and_the_simulation_can_be_reset(arch_vessel):
+    # One Newton iteration per substep and no bisection cannot follow a fast insertion into the
+    # arch: the step fails with SimulationError, the state is that of the start of the step.
+    sim = make_sim(arch_vessel)
+    for _ in range(10):
+        sim.step(40.0, 0.0)
+    arch, vessel = arch_vessel
+    strict = Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction,
+                        max_newton_iterations=1)
+    with pytest.raises(SimulationError, match="failed"):
+        for _ in range(30):
+            before = strict.wire_positions()
+            strict.step(40.0, 3.14)
+    np.testing.assert_array_equal(strict.wire_positions(), before)
+    strict.reset()
+    assert strict.inserted_length == 0.0
+    del sim
