@@ -203,6 +203,17 @@ int RodSystem::linearise_contacts() {
   return escaped;
 }
 
+int RodSystem::missed_contacts() const {
+  int missed = 0;
+  for (size_t k = 0; k < points_.size(); ++k) {
+    if (!point_in_contact_range(k) || contact_[k].lin_valid) continue;
+    const WallSample w = wall_->sample(collision_point_position(static_cast<int>(k)));
+    if ((w.valid && w.distance - points_[k].radius < contact_params_.alarm_distance) || (!w.valid && w.distance < 0.0))
+      ++missed;
+  }
+  return missed;
+}
+
 double RodSystem::contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const {
   const CollisionPoint& c = points_[k];
   const ContactState& st = contact_[k];
@@ -633,6 +644,13 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     theta_acc_[i] = log_quat(step_start_q_[i].conjugate() * state_.orientation[i]);
   }
   report.status = newton(dt, 1.0, options, report);
+  // Points that were far from any wall when the step began but reached one during it were not
+  // linearised: re-linearise at the reached positions and solve again (at most twice; a point that
+  // left the distance field's reach makes the step fail, and the caller retries a shorter one).
+  for (int round = 0; wall_ && report.ok() && round < 2 && missed_contacts() > 0; ++round) {
+    if (linearise_contacts() > 0) report.status = SolveStatus::LeftLumen;
+    else report.status = newton(dt, 1.0, options, report);
+  }
   if (!report.ok()) {
     state_ = backup;
     return report;

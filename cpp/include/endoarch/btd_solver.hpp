@@ -27,7 +27,10 @@ struct BlockTridiagonal {
 // vectorise well); factor() returns false (and leaves the failing block index in failed_block()) when some
 // D_i is not positive definite, which is how the Newton solver detects an indefinite Hessian and
 // regularises it.
-// Inverse of a symmetric positive definite 6x6 matrix by Cholesky; false if not positive definite.
+// The Schur complements D_i are symmetric, so factor() forms only their upper triangles.
+// Inverse of a symmetric positive definite 6x6 matrix (by 3x3-block L D L^T pivots); false if not
+// positive definite. Only the upper triangle of `a` is read; the full inverse is written (`a`
+// and `inverse` may be the same object).
 bool spd_inverse(const Mat6& a, Mat6& inverse);
 
 class BlockTridiagonalLDLT {
