@@ -620,7 +620,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   if (!(std::isfinite(dt) && dt > 0.0))
     throw std::invalid_argument("dt must be a finite number > 0 s, got " + std::to_string(dt));
   SolveReport report;
-  const RodState backup = state_;
+  step_backup_ = state_;  // copy-assignment reuses the buffers: no allocation
   const int n = model_.num_nodes;
   step_start_x_ = state_.position;
   step_start_q_ = state_.orientation;
@@ -652,7 +652,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     else report.status = newton(dt, 1.0, options, report);
   }
   if (!report.ok()) {
-    state_ = backup;
+    state_ = step_backup_;
     return report;
   }
   report.load_steps = 1;

@@ -64,6 +64,8 @@ Simulation::Simulation(const WireSpec& wire, std::shared_ptr<const Wall> wall, c
                                    options_.shaft_point_spacing));
   }
   start_state_ = rod_.state();
+  control_backup_ = start_state_;
+  substep_backup_.assign(options_.max_bisections + 1, start_state_);
   reset();
 }
 
@@ -128,7 +130,7 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
   const double v = std::clamp(translation_speed, -options_.max_translation_speed, options_.max_translation_speed);
   const double w = std::clamp(rotation_speed, -options_.max_rotation_speed, options_.max_rotation_speed);
   const double dt = duration / options_.substeps;
-  const RodState state0 = rod_.state();
+  control_backup_ = rod_.state();  // reuses its buffers after the first step
   const double length0 = inserted_length_, rotation0 = rotation_;
   StepStats stats;
   for (int k = 0; k < options_.substeps; ++k) {
@@ -138,7 +140,7 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
       inserted_length_ = length0;
       rotation_ = rotation0;
       place_outside_nodes(0.0);
-      rod_.set_state(state0);
+      rod_.set_state(control_backup_);
       std::ostringstream os;
       os << "simulation step failed in substep " << k + 1 << " of " << options_.substeps << " (after "
          << options_.max_bisections << " bisections): " << last.message();
@@ -151,7 +153,8 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
 
 bool Simulation::advance(double dt, double v, double w, int depth, StepStats& stats, SolveReport& last) {
   const double length0 = inserted_length_, rotation0 = rotation_;
-  const RodState before = rod_.state();
+  RodState& before = substep_backup_[depth];  // one buffer per bisection depth: no allocation
+  before = rod_.state();
   inserted_length_ = std::clamp(inserted_length_ + v * dt, 0.0, total_length());
   rotation_ += w * dt;
   place_outside_nodes((inserted_length_ - length0) / dt);

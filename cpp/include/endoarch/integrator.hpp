@@ -164,6 +164,7 @@ class RodSystem {
   std::vector<Quat> step_start_q_, trial_q_;
   std::vector<Vec3> step_start_v_, step_start_w_;
   std::vector<Mat6> diag_backup_;
+  RodState step_backup_;
   std::vector<ElementChord> chord_;
   int first_ = 0;
   std::shared_ptr<const Wall> wall_;

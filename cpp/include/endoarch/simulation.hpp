@@ -86,7 +86,8 @@ class Simulation {
   Quat insertion_frame_;
   double inserted_length_ = 0.0, rotation_ = 0.0;
   int base_node_ = -1;  // the clamped node (last one outside), -1 before the first placement
-  RodState start_state_;
+  RodState start_state_, control_backup_;
+  std::vector<RodState> substep_backup_;
 };
 
 }  // namespace endoarch
