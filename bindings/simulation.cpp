@@ -60,7 +60,7 @@ void bind_simulation(py::module_& m) {
            py::arg("insertion_direction"), py::kw_only(), py::arg("friction") = 0.1, py::arg("substeps") = 8,
            py::arg("max_translation_speed") = 0.040, py::arg("max_rotation_speed") = 3.14,
            py::arg("tip_element_length") = 1.5e-3, py::arg("shaft_element_length") = 4e-3,
-           py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e6, py::arg("max_newton_iterations") = 40,
+           py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e4, py::arg("max_newton_iterations") = 40,
            py::arg("newton_tolerance") = 1e-7,
            py::keep_alive<1, 3>())
       .def("reset", &Simulation::reset, py::arg("inserted_length") = 0.0, py::arg("rotation") = 0.0)
@@ -74,6 +74,8 @@ void bind_simulation(py::module_& m) {
              py::dict d;
              d["newton_iterations"] = st.newton_iterations;
              d["bisections"] = st.bisections;
+             d["backtracks"] = st.backtracks;
+             d["regularisations"] = st.regularisations;
              d["seconds_assembly"] = st.seconds_assembly;
              d["seconds_factor"] = st.seconds_factor;
              d["seconds_solve"] = st.seconds_solve;

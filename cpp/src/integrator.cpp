@@ -550,6 +550,7 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
       phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
       accepted = std::isfinite(phi) && (phi - phi0 <= 1e-4 * gd || std::abs(gd) <= roundoff);
     }
+    if (!accepted) ++report.backtracks;
     for (int bt = 0; bt <= options.max_backtracks && !accepted; ++bt) {
       for (int i = first_; i < n; ++i) {
         trial_x_[i] = state_.position[i] + alpha * delta_[i].head<3>();
@@ -562,6 +563,7 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
         break;
       }
       alpha *= 0.5;
+      ++report.backtracks;
     }
     if (!accepted) {
       // The line search stalls in round-off (or on the kinks of a sampled wall) only near the
@@ -591,7 +593,7 @@ SolveReport RodSystem::solve_static(int load_steps, const NewtonOptions& options
     const double lambda = static_cast<double>(k) / load_steps;
     apply_clamps(lambda);
     // With contact, repeat the solve with updated multipliers until the gaps settle.
-    const int rounds = wall_ ? 8 : 1;
+    const int rounds = wall_ ? 30 : 1;
     for (int round = 0; round < rounds; ++round) {
       step_start_q_ = state_.orientation;  // moment potential: rotation since the load step began
       for (auto& t : theta_acc_) t.setZero();

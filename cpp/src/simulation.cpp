@@ -160,6 +160,8 @@ bool Simulation::advance(double dt, double v, double w, int depth, StepStats& st
   place_outside_nodes((inserted_length_ - length0) / dt);
   last = rod_.step(dt, options_.newton);
   stats.newton_iterations += last.iterations;
+  stats.backtracks += last.backtracks;
+  stats.regularisations += last.regularisations;
   stats.seconds_assembly += last.seconds_assembly;
   stats.seconds_factor += last.seconds_factor;
   stats.seconds_solve += last.seconds_solve;

@@ -71,8 +71,12 @@ class VesselWall final : public Wall {
 
 struct ContactParams {
   double friction = 0.1;              // Coulomb mu
-  double normal_stiffness = 1e6;      // k_n, N/m (accuracy comes from the multiplier update)
-  double tangential_stiffness = 1e6;  // k_t, N/m (elastic slip in stick = f_t / k_t)
+  // k_n, k_t: moderate on purpose. Accuracy comes from the multiplier update (the penetration
+  // after a substep is set by the force change within it, ~1 um per 0.01 N), while a stiffer
+  // penalty only makes the Newton line search cut its steps (measured: 1e6 N/m costs 9x the
+  // backtracks of 1e4 N/m with the same worst penetration).
+  double normal_stiffness = 1e4;      // N/m
+  double tangential_stiffness = 1e4;  // N/m (elastic slip in stick = f_t / k_t)
   double alarm_distance = 0.5e-3;     // points farther than this (plus the motion bound) skip the potential, m
   void validate() const;
 };

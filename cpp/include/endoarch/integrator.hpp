@@ -53,6 +53,7 @@ struct SolveReport {
   int iterations = 0;        // Newton iterations, summed over load steps
   int load_steps = 0;        // completed load steps
   int regularisations = 0;   // iterations whose Hessian had to be shifted to be positive definite
+  int backtracks = 0;        // line-search reductions (the chord-following trial counts as one try)
   double last_step_norm = 0.0;
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0;
   bool ok() const { return status == SolveStatus::Converged; }

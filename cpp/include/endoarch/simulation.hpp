@@ -49,6 +49,8 @@ struct SimulationError : std::runtime_error {
 struct StepStats {
   int newton_iterations = 0;
   int bisections = 0;
+  int backtracks = 0;
+  int regularisations = 0;
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
 };
 

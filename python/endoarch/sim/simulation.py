@@ -45,7 +45,7 @@ class Simulation:
                  max_rotation_speed: float = 3.14, exact_contact: bool = False,
                  tip_element_length: float = 1.5, shaft_element_length: float = 4.0,
                  damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
-                 newton_tolerance: float = 1e-7):
+                 newton_tolerance: float = 1e-7, contact_stiffness: float = 1e4):
         for name, value in (("friction", friction), ("max_translation_speed", max_translation_speed),
                             ("max_rotation_speed", max_rotation_speed), ("sdf_spacing", sdf_spacing)):
             if not np.isfinite(value) or value < 0 or (value == 0 and name != "friction"):
@@ -70,7 +70,8 @@ class Simulation:
             friction=float(friction), substeps=int(substeps), max_translation_speed=max_translation_speed * MM,
             max_rotation_speed=float(max_rotation_speed), tip_element_length=tip_element_length * MM,
             shaft_element_length=shaft_element_length * MM, damping_rate=float(damping_rate),
-            max_newton_iterations=int(max_newton_iterations), newton_tolerance=float(newton_tolerance))
+            max_newton_iterations=int(max_newton_iterations), newton_tolerance=float(newton_tolerance),
+            normal_stiffness=float(contact_stiffness))
 
     def reset(self, inserted_length: float = 0.0, rotation: float = 0.0) -> None:
         """Back to ``inserted_length`` mm inserted (rest shape) and ``rotation`` rad."""
