@@ -36,9 +36,10 @@ void bind_simulation(py::module_& m) {
                        const std::vector<double>& insertion_point, const std::vector<double>& insertion_direction,
                        double friction, int substeps, double max_translation_speed, double max_rotation_speed,
                        double tip_element_length, double shaft_element_length, double damping_rate,
-                       double normal_stiffness, int max_newton_iterations, double newton_tolerance) {
+                       double normal_stiffness, int max_newton_iterations, double newton_tolerance, bool kinematic_twist) {
              SimulationOptions o;
              o.substeps = substeps;
+             o.kinematic_twist = kinematic_twist;
              o.max_translation_speed = max_translation_speed;
              o.max_rotation_speed = max_rotation_speed;
              o.tip_element_length = tip_element_length;
@@ -61,7 +62,7 @@ void bind_simulation(py::module_& m) {
            py::arg("max_translation_speed") = 0.040, py::arg("max_rotation_speed") = 3.14,
            py::arg("tip_element_length") = 1.5e-3, py::arg("shaft_element_length") = 4e-3,
            py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e4, py::arg("max_newton_iterations") = 40,
-           py::arg("newton_tolerance") = 1e-7,
+           py::arg("newton_tolerance") = 1e-7, py::arg("kinematic_twist") = false,
            py::keep_alive<1, 3>())
       .def("reset", &Simulation::reset, py::arg("inserted_length") = 0.0, py::arg("rotation") = 0.0)
       .def("step",

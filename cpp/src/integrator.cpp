@@ -151,6 +151,23 @@ void RodSystem::set_active_begin(int first) {
   btd_.resize(model_.num_nodes - first_);
 }
 
+void RodSystem::set_rest_twist(double angle) {
+  if (!std::isfinite(angle)) throw std::invalid_argument("rest twist must be finite");
+  rest_twist_ = angle;
+  rest_twist_rotation_ = Eigen::AngleAxisd(angle, Vec3::UnitX()).toRotationMatrix();
+}
+
+ElementParams RodSystem::element(int e) const {
+  ElementParams p = model_.elements[e];
+  if (rest_twist_ != 0.0) {
+    // Kinematic twist: every element's rest frame turned about its own axis by the same angle,
+    // so the rest curvature (and shear) turn with it and the twist itself costs no energy.
+    p.rest_kappa = rest_twist_rotation_ * p.rest_kappa;
+    p.rest_gamma = rest_twist_rotation_ * p.rest_gamma;
+  }
+  return p;
+}
+
 void RodSystem::set_node_pose(int node, const Pose& pose, const Vec3& velocity) {
   check_node(node);
   state_.position[node] = pose.position;
@@ -314,7 +331,7 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
   Vec12 ge;
   Mat12 he;
   for (int e = b0; e < n - 1; ++e) {
-    element_energy_gradient_hessian(model_.elements[e], state_.position[e], state_.orientation[e],
+    element_energy_gradient_hessian(element(e), state_.position[e], state_.orientation[e],
                                     state_.position[e + 1], state_.orientation[e + 1], ge,
                                     with_hessian ? &he : nullptr, &chord_[e]);
     gradient_[e] += ge.head<6>();
@@ -455,7 +472,7 @@ double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x
   double phi = 0.0;
   ElementStrain st;
   for (int e = first_; e < n - 1; ++e) {
-    element_strain(model_.elements[e], x[e], q[e], x[e + 1], q[e + 1], st);
+    element_strain(element(e), x[e], q[e], x[e + 1], q[e + 1], st);
     phi += st.energy;
   }
   if (wall_)
@@ -671,7 +688,7 @@ double RodSystem::elastic_energy() const {
   double u = 0.0;
   ElementStrain st;
   for (int e = first_; e < model_.num_nodes - 1; ++e) {
-    element_strain(model_.elements[e], state_.position[e], state_.orientation[e],
+    element_strain(element(e), state_.position[e], state_.orientation[e],
                    state_.position[e + 1], state_.orientation[e + 1], st);
     u += st.energy;
   }
@@ -690,7 +707,7 @@ double RodSystem::kinetic_energy() const {
 void RodSystem::element_strains(std::vector<ElementStrain>& out) const {
   out.resize(model_.num_nodes - 1);
   for (int e = 0; e < model_.num_nodes - 1; ++e)
-    element_strain(model_.elements[e], state_.position[e], state_.orientation[e],
+    element_strain(element(e), state_.position[e], state_.orientation[e],
                    state_.position[e + 1], state_.orientation[e + 1], out[e]);
 }
 

@@ -75,7 +75,8 @@ Pose Simulation::prescribed_pose(int node) const {
   const double s = rod_.model().abscissa[node];
   Pose p;
   p.position = insertion_point_ - (s_ins - s) * insertion_direction_;
-  p.orientation = (insertion_frame_ * Quat(Eigen::AngleAxisd(rotation_, Vec3::UnitX()))).normalized();
+  const double roll = options_.kinematic_twist ? 0.0 : rotation_;  // kinematic: the rest frames turn instead
+  p.orientation = (insertion_frame_ * Quat(Eigen::AngleAxisd(roll, Vec3::UnitX()))).normalized();
   return p;
 }
 
@@ -95,6 +96,7 @@ void Simulation::place_outside_nodes(double speed) {
   for (int i = 0; i <= base; ++i) rod_.set_node_pose(i, prescribed_pose(i), velocity);
   rod_.clamp(base, prescribed_pose(base));
   rod_.set_contact_min_abscissa(s_ins);
+  if (options_.kinematic_twist) rod_.set_rest_twist(rotation_);
 }
 
 void Simulation::reset(double inserted_length, double rotation) {

@@ -91,6 +91,36 @@ TEST(Simulation, RotationIsTransmittedThroughTheWire) {
   EXPECT_NEAR(after.z(), before.z(), 1e-5);
 }
 
+TEST(Simulation, KinematicTwistTurnsTheWholeWireAtOnce) {
+  // The reference's rotation model: the rest frames of the whole wire turn with the applied
+  // angle, so the J-tip points the other way after half a turn without any torsional lag, and
+  // ends where the physical (torsion-transmitted) model settles.
+  SimulationOptions o;
+  o.kinematic_twist = true;
+  Simulation kin(WireSpec::jtip_paper(), nullptr, Vec3::Zero(), Vec3(0, 0, 1), o);
+  Simulation phys = free_jtip(8);
+  for (int k = 0; k < 6; ++k) {
+    kin.step(0.04, 0.0, kControl);
+    phys.step(0.04, 0.0, kControl);
+  }
+  const Vec3 before = kin.tip_position();
+  for (int k = 0; k < 10; ++k) {
+    kin.step(0.0, kPi / (10 * kControl), kControl);
+    phys.step(0.0, kPi / (10 * kControl), kControl);
+  }
+  for (int k = 0; k < 6; ++k) {
+    kin.step(0.0, 0.0, kControl);
+    phys.step(0.0, 0.0, kControl);
+  }
+  const Vec3 after = kin.tip_position();
+  EXPECT_NEAR(after.x(), -before.x(), 1e-5);
+  EXPECT_NEAR(after.y(), -before.y(), 1e-5);
+  EXPECT_NEAR(after.z(), before.z(), 1e-5);
+  EXPECT_LT((after - (phys.tip_position() - Vec3(0.01, -0.02, 0.03))).norm(), 1e-5);
+  // no torsional strain energy: the deployed wire is at rest in its (turned) rest shape
+  EXPECT_LT(kin.rod().elastic_energy(), 1e-12);
+}
+
 TEST(Simulation, Case13SubstepInvarianceInACurvedTube) {
   // A slow push of a straight wire along a curved tube (torus, Rc = 50 mm, tube radius 2 mm): the
   // configurations with 4 and 22 substeps per control step differ by < 0.1 wire radius

@@ -113,6 +113,10 @@ class RodSystem {
   // before are ignored by every solve. Changing it allocates nothing after construction.
   void set_active_begin(int first);
   int active_begin() const { return first_; }
+  // Kinematic twist (the reference simulator's rotation model): turn every element's rest frame
+  // about its tangent by `angle` (rad), i.e. rotate the rest curvature of the whole wire at once.
+  void set_rest_twist(double angle);
+  double rest_twist() const { return rest_twist_; }
   // Write a node's pose and velocity directly (prescribed, not simulated nodes).
   void set_node_pose(int node, const Pose& pose, const Vec3& velocity);
 
@@ -168,6 +172,9 @@ class RodSystem {
   RodState step_backup_;
   std::vector<ElementChord> chord_;
   int first_ = 0;
+  double rest_twist_ = 0.0;
+  Mat3 rest_twist_rotation_ = Mat3::Identity();
+  ElementParams element(int e) const;  // model element with the kinematic twist applied
   std::shared_ptr<const Wall> wall_;
   ContactParams contact_params_;
   std::vector<CollisionPoint> points_;

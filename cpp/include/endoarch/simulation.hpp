@@ -8,7 +8,8 @@
 // insertion axis, x = P - (s_ins - s) d, oriented R_ins Rx(rotation), and not simulated; the
 // last of them is the clamped base of the simulated (deployed) part. As the wire advances, nodes
 // become free one by one (and are prescribed again when it is retracted). The rotation reaches
-// the deployed wire through that clamp, i.e. through the torsional stiffness GJ.
+// the deployed wire through that clamp, i.e. through the torsional stiffness GJ, or (option
+// kinematic_twist) turns the rest frames of the whole wire at once like the reference.
 #pragma once
 
 #include "endoarch/contact.hpp"
@@ -37,6 +38,10 @@ struct SimulationOptions {
   // A substep whose Newton solve fails is retried as two half steps, down to 2^-max_bisections of
   // the substep (snap-through of the tip, sudden contact changes); only then the step fails.
   int max_bisections = 4;
+  // false: rotation reaches the deployed wire through its torsional stiffness (physical);
+  // true: the reference's kinematic twist, every rest frame turned at once (for parity with
+  // SOFA/BeamAdapter-trained policies: no torsional wind-up, friction cannot resist it).
+  bool kinematic_twist = false;
   void validate() const;
 };
 

@@ -38,6 +38,11 @@ class Simulation:
     ``max_translation_speed`` / ``max_rotation_speed``); a failed step raises
     :class:`SimulationError` and leaves the state of the start of that control step; ``reset()``
     starts again. The same inputs give bitwise the same outputs.
+
+    Rotation reaches the deployed wire through its torsional stiffness; ``kinematic_twist=True``
+    reproduces the reference simulator's rotation model (all rest frames turned at once).
+    ``contact_stiffness`` (N/m) is the penalty of the augmented Lagrangian; the multiplier update
+    carries the accuracy, so a softer value mostly makes Newton cheaper.
     """
 
     def __init__(self, wire_spec, vessel_mesh, insertion_point, insertion_direction, *,
@@ -45,7 +50,8 @@ class Simulation:
                  max_rotation_speed: float = 3.14, exact_contact: bool = False,
                  tip_element_length: float = 1.5, shaft_element_length: float = 4.0,
                  damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
-                 newton_tolerance: float = 1e-7, contact_stiffness: float = 1e4):
+                 newton_tolerance: float = 1e-7, contact_stiffness: float = 1e4,
+                 kinematic_twist: bool = False):
         for name, value in (("friction", friction), ("max_translation_speed", max_translation_speed),
                             ("max_rotation_speed", max_rotation_speed), ("sdf_spacing", sdf_spacing)):
             if not np.isfinite(value) or value < 0 or (value == 0 and name != "friction"):
@@ -71,7 +77,7 @@ class Simulation:
             max_rotation_speed=float(max_rotation_speed), tip_element_length=tip_element_length * MM,
             shaft_element_length=shaft_element_length * MM, damping_rate=float(damping_rate),
             max_newton_iterations=int(max_newton_iterations), newton_tolerance=float(newton_tolerance),
-            normal_stiffness=float(contact_stiffness))
+            normal_stiffness=float(contact_stiffness), kinematic_twist=bool(kinematic_twist))
 
     def reset(self, inserted_length: float = 0.0, rotation: float = 0.0) -> None:
         """Back to ``inserted_length`` mm inserted (rest shape) and ``rotation`` rad."""
