@@ -269,7 +269,7 @@ double RodSystem::contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess
   return energy;
 }
 
-void RodSystem::update_contact_state() {
+void RodSystem::update_contact_state(bool move_anchors) {
   // After a converged solve: multiplier update with the linearised gap the solve used, the
   // normal force, the anchor return mapping, and the outputs (with the true gap).
   const double kn = contact_params_.normal_stiffness;
@@ -296,7 +296,8 @@ void RodSystem::update_contact_state() {
     st.tangential_force.setZero();
     if (fn > 0.0) {
       if (!st.has_anchor) {
-        st.anchor = p;
+        // a new contact sticks where it began (the linearisation point is the start of the step)
+        st.anchor = st.lin_valid ? st.lin_point : p;
         st.has_anchor = true;
       }
       const Mat3 pt = Mat3::Identity() - st.normal * st.normal.transpose();
@@ -305,7 +306,10 @@ void RodSystem::update_contact_state() {
       Vec3 force = -kt * u;  // on the wire
       if (force.norm() > mu_fn) {
         force *= mu_fn / force.norm();
-        st.anchor = p + force / kt;  // slip: the anchor follows so that the force is on the cone
+        // slip: the anchor follows so that the force is on the cone (in static contact rounds
+        // only once the rounds have settled, so a round run with a lagged normal force cannot
+        // turn a sticking contact into a sliding one)
+        if (move_anchors) st.anchor = p + force / kt;
       }
       st.tangential_force = force;
     } else {
@@ -622,12 +626,13 @@ SolveReport RodSystem::solve_static(int load_steps, const NewtonOptions& options
         return report;
       }
       if (!wall_) break;
-      update_contact_state();
+      update_contact_state(false);
       double worst = 0.0;
       for (const auto& c : contact_)
         if (c.normal_force > 0.0) worst = std::max(worst, std::abs(c.gap));
       if (worst < 1e-7) break;  // contact gaps within 0.1 um of closure
     }
+    if (wall_) update_contact_state(true);
     report.load_steps = k;
   }
   for (auto& v : state_.velocity) v.setZero();
@@ -679,7 +684,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     state_.velocity[i] = (state_.position[i] - step_start_x_[i]) / dt;
     state_.angular_velocity[i] = theta_acc_[i] / dt;
   }
-  if (wall_) update_contact_state();
+  if (wall_) update_contact_state(true);
   state_.time += dt;
   return report;
 }

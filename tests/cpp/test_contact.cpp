@@ -150,3 +150,40 @@ TEST(Contact, Case9StraightWireInACurvedTube) {
   for (const auto& c : contacts) EXPECT_EQ(c.normal_force, 0.0);
   EXPECT_LT(arc.kinetic_energy() + arc.elastic_energy(), 1e-20);
 }
+
+namespace {
+
+// Clamped wire pushed against a rigid wall normal to its axis (validation case 5): the clamp
+// advances by `push` towards the wall in load steps; returns the wall's normal force on the tip.
+double buckling_force(double mu, double push) {
+  const double length = 0.1, r = 0.445e-3;
+  RodSystem rod(build_rod_model(WireSpec::straight_sample(length), 40));
+  rod.clamp(0, Pose{});
+  rod.set_node_force(40, Vec3(0, 1e-5, 0));  // imperfection that picks the buckling direction
+  ContactParams params;
+  params.friction = mu;
+  params.normal_stiffness = 1e6;
+  params.tangential_stiffness = 1e6;
+  // wall plane x = L + r (lumen side x < L + r): touching at rest
+  rod.set_wall(std::make_shared<PlaneWall>(Vec3(length + r, 0, 0), Vec3(-1, 0, 0)), params,
+               {CollisionPoint{39, 1.0, r}});
+  rod.clamp(0, Pose{Vec3(push, 0, 0), Quat::Identity()});
+  const SolveReport rep = rod.solve_static(40);
+  EXPECT_TRUE(rep.ok()) << rep.message();
+  std::vector<ContactRecord> contacts;
+  rod.contacts(contacts);
+  return contacts.empty() ? 0.0 : contacts[0].normal_force;
+}
+
+}  // namespace
+
+TEST(Contact, Case5BucklingAgainstAWall) {
+  // Frictionless: the tip slides, clamped-free buckling at pi^2 EI / (2L)^2 = 0.45595 N. The
+  // post-buckling path is flat to first order (P / P_cr = 1 + (pi delta / 4L)^2 / 8 ~ 1.0003 at
+  // a 2 mm push), so the wall force must sit at P_cr.
+  const double p_free = kPi * kPi * kEI / (4 * 0.01);
+  EXPECT_NEAR(p_free, 0.45595, 1e-4);
+  EXPECT_NEAR(buckling_force(0.0, 2e-3), p_free, 0.02 * p_free);
+  // With enough friction the tip sticks (pinned): clamped-pinned buckling at 20.19 EI / L^2 = 3.73 N.
+  EXPECT_NEAR(buckling_force(1.0, 2e-3), 20.19 * kEI / 0.01, 0.03 * 3.73);
+}

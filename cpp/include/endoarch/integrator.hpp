@@ -145,7 +145,7 @@ class RodSystem {
   bool chord_following_trial();
   // Contact potential of one point at position p (gradient and Hessian w.r.t. p when asked).
   double contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const;
-  void update_contact_state();
+  void update_contact_state(bool move_anchors);
   // Sample the wall at the current collision points (start of a substep / contact round).
   // Returns the number of points outside the lumen beyond the distance field's reach.
   int linearise_contacts();
