@@ -1,6 +1,8 @@
 // Bindings of the rod model and its solver (cpp/include/endoarch/{rod,integrator}.hpp).
 #include "endoarch/integrator.hpp"
 
+#include "arrays.hpp"
+
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -10,6 +12,7 @@
 
 namespace py = pybind11;
 using namespace endoarch;
+using endoarch_bindings::vec3_rows;
 
 namespace {
 
@@ -54,14 +57,6 @@ Quat as_quat(const py::handle& obj, const char* name) {
   if (std::abs(q.norm() - 1.0) > 1e-6)
     throw py::value_error(std::string(name) + " must be a unit quaternion (w, x, y, z)");
   return q.normalized();
-}
-
-py::array_t<double> vec3_rows(const std::vector<Vec3>& v) {
-  py::array_t<double> out({static_cast<py::ssize_t>(v.size()), py::ssize_t(3)});
-  auto m = out.mutable_unchecked<2>();
-  for (size_t i = 0; i < v.size(); ++i)
-    for (int c = 0; c < 3; ++c) m(i, c) = v[i](c);
-  return out;
 }
 
 py::array_t<double> quat_rows(const std::vector<Quat>& v) {

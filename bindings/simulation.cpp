@@ -3,22 +3,17 @@
 #include "endoarch/simulation.hpp"
 #include "endoarch/vessel.hpp"
 
+#include "arrays.hpp"
+
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
 namespace py = pybind11;
 using namespace endoarch;
+using endoarch_bindings::vec3_rows;
 
 namespace {
-
-py::array_t<double> rows(const std::vector<Vec3>& v) {
-  py::array_t<double> out({static_cast<py::ssize_t>(v.size()), py::ssize_t(3)});
-  auto m = out.mutable_unchecked<2>();
-  for (size_t i = 0; i < v.size(); ++i)
-    for (int c = 0; c < 3; ++c) m(i, c) = v[i](c);
-  return out;
-}
 
 Vec3 vec3(const std::vector<double>& v, const char* name) {
   if (v.size() != 3) throw py::value_error(std::string(name) + " must have 3 components");
@@ -88,17 +83,17 @@ void bind_simulation(py::module_& m) {
       .def_property_readonly("inserted_length", &Simulation::inserted_length)
       .def_property_readonly("rotation", &Simulation::rotation)
       .def_property_readonly("total_length", &Simulation::total_length)
-      .def_property_readonly("tip_position", [](const Simulation& s) { return rows({s.tip_position()}).attr("reshape")(3); })
+      .def_property_readonly("tip_position", [](const Simulation& s) { return vec3_rows({s.tip_position()}).attr("reshape")(3); })
       .def_property_readonly("num_deployed_nodes", &Simulation::num_deployed_nodes)
       .def("wire_positions", [](const Simulation& s) {
         std::vector<Vec3> x;
         s.wire_positions(x);
-        return rows(x);
+        return vec3_rows(x);
       }, "deployed nodes, tip first, ending at the insertion point (N,3) m")
       .def("collision_positions", [](const Simulation& s) {
         std::vector<Vec3> x;
         s.collision_positions(x);
-        return rows(x);
+        return vec3_rows(x);
       }, "collision points inside the body, tip first (M,3) m")
       .def("contacts", [](const Simulation& s) {
         std::vector<ContactRecord> c;
@@ -113,10 +108,10 @@ void bind_simulation(py::module_& m) {
           gap.push_back(r.gap);
         }
         py::dict d;
-        d["position"] = rows(p);
-        d["normal"] = rows(n);
+        d["position"] = vec3_rows(p);
+        d["normal"] = vec3_rows(n);
         d["normal_force"] = py::array_t<double>(fn.size(), fn.data());
-        d["tangential_force"] = rows(ft);
+        d["tangential_force"] = vec3_rows(ft);
         d["gap"] = py::array_t<double>(gap.size(), gap.data());
         return d;
       }, "contacts of the last step (points within the alarm distance): position (m), normal, normal_force (N), "
