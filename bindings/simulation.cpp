@@ -31,10 +31,12 @@ void bind_simulation(py::module_& m) {
                        const std::vector<double>& insertion_point, const std::vector<double>& insertion_direction,
                        double friction, int substeps, double max_translation_speed, double max_rotation_speed,
                        double tip_element_length, double shaft_element_length, double damping_rate,
-                       double normal_stiffness, int max_newton_iterations, double newton_tolerance, bool kinematic_twist) {
+                       double normal_stiffness, int max_newton_iterations, double newton_tolerance, bool kinematic_twist,
+                       double max_insertion_force) {
              SimulationOptions o;
              o.substeps = substeps;
              o.kinematic_twist = kinematic_twist;
+             o.max_insertion_force = max_insertion_force;
              o.max_translation_speed = max_translation_speed;
              o.max_rotation_speed = max_rotation_speed;
              o.tip_element_length = tip_element_length;
@@ -58,6 +60,7 @@ void bind_simulation(py::module_& m) {
            py::arg("tip_element_length") = 1.5e-3, py::arg("shaft_element_length") = 4e-3,
            py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e4, py::arg("max_newton_iterations") = 40,
            py::arg("newton_tolerance") = 1e-7, py::arg("kinematic_twist") = false,
+           py::arg("max_insertion_force") = 2.0,
            py::keep_alive<1, 3>())
       .def("reset", &Simulation::reset, py::arg("inserted_length") = 0.0, py::arg("rotation") = 0.0)
       .def("step",
@@ -72,6 +75,7 @@ void bind_simulation(py::module_& m) {
              d["bisections"] = st.bisections;
              d["backtracks"] = st.backtracks;
              d["regularisations"] = st.regularisations;
+             d["stalled_substeps"] = st.stalled_substeps;
              d["seconds_assembly"] = st.seconds_assembly;
              d["seconds_factor"] = st.seconds_factor;
              d["seconds_solve"] = st.seconds_solve;
@@ -85,6 +89,7 @@ void bind_simulation(py::module_& m) {
       .def_property_readonly("total_length", &Simulation::total_length)
       .def_property_readonly("tip_position", [](const Simulation& s) { return vec3_rows({s.tip_position()}).attr("reshape")(3); })
       .def_property_readonly("num_deployed_nodes", &Simulation::num_deployed_nodes)
+      .def_property_readonly("insertion_force", &Simulation::insertion_force, "axial compression at the insertion point, N")
       .def("wire_positions", [](const Simulation& s) {
         std::vector<Vec3> x;
         s.wire_positions(x);

@@ -221,12 +221,17 @@ int RodSystem::linearise_contacts() {
 }
 
 int RodSystem::missed_contacts() const {
+  // Points the linearisation got wrong: not linearised but now near or beyond the wall, or
+  // linearised but now penetrating the true wall by more than 0.05 mm (they slid along the
+  // tangent plane past a curved or branching wall).
   int missed = 0;
   for (size_t k = 0; k < points_.size(); ++k) {
-    if (!point_in_contact_range(k) || contact_[k].lin_valid) continue;
+    if (!point_in_contact_range(k)) continue;
     const WallSample w = wall_->sample(collision_point_position(static_cast<int>(k)));
-    if ((w.valid && w.distance - points_[k].radius < contact_params_.alarm_distance) || (!w.valid && w.distance < 0.0))
-      ++missed;
+    const double gap = w.distance - points_[k].radius;
+    if (!w.valid && w.distance < 0.0) ++missed;
+    else if (!contact_[k].lin_valid && w.valid && gap < contact_params_.alarm_distance) ++missed;
+    else if (contact_[k].lin_valid && w.valid && gap < -5e-5) ++missed;
   }
   return missed;
 }
@@ -599,6 +604,9 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     ++report.iterations;
     if (step_norm < options.step_tolerance) return SolveStatus::Converged;
   }
+  // Out of iterations but crawling within a factor 100 of the tolerance (non-smooth contact
+  // switching near the solution): as good as the stalled-line-search case above.
+  if (report.last_step_norm < 100.0 * options.step_tolerance) return SolveStatus::Converged;
   return SolveStatus::MaxIterations;
 }
 
@@ -671,7 +679,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   // Points that were far from any wall when the step began but reached one during it were not
   // linearised: re-linearise at the reached positions and solve again (at most twice; a point that
   // left the distance field's reach makes the step fail, and the caller retries a shorter one).
-  for (int round = 0; wall_ && report.ok() && round < 2 && missed_contacts() > 0; ++round) {
+  for (int round = 0; wall_ && report.ok() && round < 3 && missed_contacts() > 0; ++round) {
     if (linearise_contacts() > 0) report.status = SolveStatus::LeftLumen;
     else report.status = newton(dt, 1.0, options, report);
   }

@@ -39,6 +39,7 @@ void SimulationOptions::validate() const {
   require_positive(tip_point_spacing, "tip_point_spacing");
   require_positive(shaft_point_spacing, "shaft_point_spacing");
   if (!(damping_rate >= 0.0)) throw std::invalid_argument("damping_rate must be >= 0");
+  if (!(max_insertion_force >= 0.0)) throw std::invalid_argument("max_insertion_force must be >= 0 (0 = no limit)");
   contact.validate();
 }
 
@@ -167,7 +168,19 @@ bool Simulation::advance(double dt, double v, double w, int depth, StepStats& st
   stats.seconds_assembly += last.seconds_assembly;
   stats.seconds_factor += last.seconds_factor;
   stats.seconds_solve += last.seconds_solve;
-  if (last.ok()) return true;
+  if (last.ok()) {
+    if (options_.max_insertion_force > 0.0 && v > 0.0 && inserted_length_ > length0 &&
+        insertion_force() > options_.max_insertion_force) {
+      // Too hard a push: redo this substep holding the inserted length.
+      inserted_length_ = length0;
+      rotation_ = rotation0;
+      place_outside_nodes(0.0);
+      rod_.set_state(before);
+      ++stats.stalled_substeps;
+      return advance(dt, 0.0, w, depth, stats, last);
+    }
+    return true;
+  }
   if (depth >= options_.max_bisections) return false;
   // rod_.step restored its state; undo the insertion increment and try two half steps.
   inserted_length_ = length0;
@@ -176,6 +189,16 @@ bool Simulation::advance(double dt, double v, double w, int depth, StepStats& st
   rod_.set_state(before);
   ++stats.bisections;
   return advance(0.5 * dt, v, w, depth + 1, stats, last) && advance(0.5 * dt, v, w, depth + 1, stats, last);
+}
+
+double Simulation::insertion_force() const {
+  // Axial compression of the first deployed element (its stress resultant along the tangent).
+  ElementStrain st;
+  const int e = base_node_;
+  const RodModel& m = rod_.model();
+  element_strain(m.elements[e], rod_.state().position[e], rod_.state().orientation[e],
+                 rod_.state().position[e + 1], rod_.state().orientation[e + 1], st);
+  return -st.force.x();
 }
 
 void Simulation::wire_positions(std::vector<Vec3>& out) const {

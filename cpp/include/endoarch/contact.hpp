@@ -57,7 +57,8 @@ class PlaneWall final : public Wall {
   Vec3 origin_, normal_;
 };
 
-// A vessel mesh through its narrow-band distance field (fast path) or the exact FCL path.
+// A vessel mesh through its narrow-band distance field (fast path) or the exact FCL path; points
+// outside the mesh beyond the field's band fall back to the exact path.
 class VesselWall final : public Wall {
  public:
   VesselWall(std::shared_ptr<const VesselSdf> sdf, bool exact);

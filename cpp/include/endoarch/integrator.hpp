@@ -149,7 +149,7 @@ class RodSystem {
   // Sample the wall at the current collision points (start of a substep / contact round).
   // Returns the number of points outside the lumen beyond the distance field's reach.
   int linearise_contacts();
-  // Points not linearised this substep that are now near or beyond the wall.
+  // Points the substep's wall linearisation got wrong (see integrator.cpp).
   int missed_contacts() const;
 
   RodModel model_;

@@ -42,6 +42,11 @@ struct SimulationOptions {
   // true: the reference's kinematic twist, every rest frame turned at once (for parity with
   // SOFA/BeamAdapter-trained policies: no torsional wind-up, friction cannot resist it).
   bool kinematic_twist = false;
+  // The push an operator's hand can give (N): when a substep's advance would compress the wire at
+  // the insertion point beyond it, the substep is redone without advancing (the wire slips in the
+  // hand). Without a limit, a kinematically pushed, jammed wire builds up forces of tens of newtons
+  // and can be driven through the wall. 0 disables the limit.
+  double max_insertion_force = 2.0;
   void validate() const;
 };
 
@@ -56,6 +61,7 @@ struct StepStats {
   int bisections = 0;
   int backtracks = 0;
   int regularisations = 0;
+  int stalled_substeps = 0;  // substeps in which the insertion force limit stopped the advance
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
 };
 
@@ -81,6 +87,8 @@ class Simulation {
   const RodSystem& rod() const { return rod_; }
   const SimulationOptions& options() const { return options_; }
   int num_deployed_nodes() const { return rod_.model().num_nodes - base_node_ - 1; }
+  // Axial compression of the wire where it enters the body (N, > 0 when pushed).
+  double insertion_force() const;
 
  private:
   void place_outside_nodes(double speed);

@@ -41,6 +41,8 @@ class Simulation:
 
     Rotation reaches the deployed wire through its torsional stiffness; ``kinematic_twist=True``
     reproduces the reference simulator's rotation model (all rest frames turned at once).
+    ``max_insertion_force`` (N): a substep whose advance would compress the wire at the insertion
+    point beyond it is redone without advancing (the wire slips in the operator's hand; 0 = off).
     ``contact_stiffness`` (N/m) is the penalty of the augmented Lagrangian; the multiplier update
     carries the accuracy, so a softer value mostly makes Newton cheaper.
     """
@@ -51,7 +53,7 @@ class Simulation:
                  tip_element_length: float = 1.5, shaft_element_length: float = 4.0,
                  damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
                  newton_tolerance: float = 1e-7, contact_stiffness: float = 1e4,
-                 kinematic_twist: bool = False):
+                 kinematic_twist: bool = False, max_insertion_force: float = 2.0):
         for name, value in (("friction", friction), ("max_translation_speed", max_translation_speed),
                             ("max_rotation_speed", max_rotation_speed), ("sdf_spacing", sdf_spacing)):
             if not np.isfinite(value) or value < 0 or (value == 0 and name != "friction"):
@@ -77,7 +79,8 @@ class Simulation:
             max_rotation_speed=float(max_rotation_speed), tip_element_length=tip_element_length * MM,
             shaft_element_length=shaft_element_length * MM, damping_rate=float(damping_rate),
             max_newton_iterations=int(max_newton_iterations), newton_tolerance=float(newton_tolerance),
-            normal_stiffness=float(contact_stiffness), kinematic_twist=bool(kinematic_twist))
+            normal_stiffness=float(contact_stiffness), kinematic_twist=bool(kinematic_twist),
+            max_insertion_force=float(max_insertion_force))
 
     def reset(self, inserted_length: float = 0.0, rotation: float = 0.0) -> None:
         """Back to ``inserted_length`` mm inserted (rest shape) and ``rotation`` rad."""
@@ -110,6 +113,11 @@ class Simulation:
     @property
     def total_length(self) -> float:
         return self._core.total_length / MM
+
+    @property
+    def insertion_force(self) -> float:
+        """Axial compression of the wire at the insertion point, N (> 0 when pushed)."""
+        return self._core.insertion_force
 
     @property
     def rotation(self) -> float:
