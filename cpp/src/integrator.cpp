@@ -21,7 +21,7 @@ const char* to_string(SolveStatus status) {
     case SolveStatus::NonFinite: return "non-finite value (NaN or Inf) in the rod state or forces";
     case SolveStatus::LinearSolveFailed: return "the linear solve failed (matrix not positive definite even after regularisation)";
     case SolveStatus::LineSearchFailed: return "the line search found no decrease of the potential";
-    case SolveStatus::LeftLumen: return "a collision point is outside the vessel lumen, beyond the reach of the distance field";
+    case SolveStatus::LeftLumen: return "a collision point ended the step through the vessel wall (more than 0.1 mm outside the lumen)";
   }
   return "unknown";
 }
@@ -220,10 +220,10 @@ int RodSystem::linearise_contacts() {
   return escaped;
 }
 
-int RodSystem::missed_contacts() const {
+int RodSystem::missed_contacts(double penetration_tolerance) const {
   // Points the linearisation got wrong: not linearised but now near or beyond the wall, or
-  // linearised but now penetrating the true wall by more than 0.05 mm (they slid along the
-  // tangent plane past a curved or branching wall).
+  // linearised but now penetrating the true wall by more than the tolerance (they slid along
+  // the tangent plane past a curved or branching wall).
   int missed = 0;
   for (size_t k = 0; k < points_.size(); ++k) {
     if (!point_in_contact_range(k)) continue;
@@ -231,7 +231,7 @@ int RodSystem::missed_contacts() const {
     const double gap = w.distance - points_[k].radius;
     if (!w.valid && w.distance < 0.0) ++missed;
     else if (!contact_[k].lin_valid && w.valid && gap < contact_params_.alarm_distance) ++missed;
-    else if (contact_[k].lin_valid && w.valid && gap < -5e-5) ++missed;
+    else if (contact_[k].lin_valid && w.valid && gap < -penetration_tolerance) ++missed;
   }
   return missed;
 }
@@ -679,10 +679,12 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   // Points that were far from any wall when the step began but reached one during it were not
   // linearised: re-linearise at the reached positions and solve again (at most twice; a point that
   // left the distance field's reach makes the step fail, and the caller retries a shorter one).
-  for (int round = 0; wall_ && report.ok() && round < 3 && missed_contacts() > 0; ++round) {
+  for (int round = 0; wall_ && report.ok() && round < 3 && missed_contacts(5e-5) > 0; ++round) {
     if (linearise_contacts() > 0) report.status = SolveStatus::LeftLumen;
     else report.status = newton(dt, 1.0, options, report);
   }
+  // Still through the wall by more than 0.1 mm: the step fails (the caller retries shorter ones).
+  if (wall_ && report.ok() && missed_contacts(1e-4) > 0) report.status = SolveStatus::LeftLumen;
   if (!report.ok()) {
     state_ = step_backup_;
     return report;

@@ -150,7 +150,7 @@ class RodSystem {
   // Returns the number of points outside the lumen beyond the distance field's reach.
   int linearise_contacts();
   // Points the substep's wall linearisation got wrong (see integrator.cpp).
-  int missed_contacts() const;
+  int missed_contacts(double penetration_tolerance) const;
 
   RodModel model_;
   RodState state_;
