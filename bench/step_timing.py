@@ -6,6 +6,12 @@ line searches, wall linearisation, bookkeeping). Ends with one JSON line of the 
 
 Target (issue: contact): at least 1000 control steps per second on one core with contact and
 friction on. The reference simulator (SOFA + BeamAdapter) needs 95-227 ms per control step.
+
+--scenario tube reproduces the reference's measurement set-up for a direct comparison
+(shared/reference/task_and_training.md): a rigid tube of 10 mm lumen radius, 160 mm straight,
+a 90-degree bend of 50 mm centerline radius, 200 mm straight exit; the wire inserted at
+25 mm/s without rotation. There SOFA took 95-114 ms (22 + 40 beams) and 177-227 ms
+(22 + 218 beams) per control step with wall contact and friction on.
 """
 
 from __future__ import annotations
@@ -17,34 +23,50 @@ import time
 
 import numpy as np
 
-from endoarch.anatomy import AorticArch
+from endoarch.anatomy import AorticArch, Branch
 from endoarch.sim import CONTROL_PERIOD, Simulation, WireSpec
+
+
+def reference_tube() -> AorticArch:
+    """160 mm straight along +z, a 90-degree bend of 50 mm radius towards +x, 200 mm straight;
+    lumen radius 10 mm; centerline sampled every 2 mm."""
+    straight = np.stack([np.zeros(81), np.zeros(81), np.linspace(0.0, 160.0, 81)], axis=1)
+    phi = np.linspace(0.0, np.pi / 2, 40)[1:]
+    bend = np.stack([50.0 * (1 - np.cos(phi)), np.zeros_like(phi), 160.0 + 50.0 * np.sin(phi)], axis=1)
+    s = np.linspace(0.0, 200.0, 101)[1:]
+    exit_ = np.stack([50.0 + s, np.zeros_like(s), np.full_like(s, 210.0)], axis=1)
+    line = np.concatenate([straight, bend, exit_])
+    return AorticArch([Branch("aorta", line, np.full(len(line), 10.0))], geometry_id="reference-tube")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300, help="timed control steps")
     parser.add_argument("--substeps", type=int, default=8)
+    parser.add_argument("--scenario", choices=("arch", "tube"), default="arch",
+                        help="generated aortic arch with random actions, or the reference tube")
     parser.add_argument("--arch", default="I")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--newton-tolerance", type=float, default=1e-7, help="relative to the wire length")
     args = parser.parse_args()
 
-    arch = AorticArch.generate(args.arch, args.seed)
+    arch = reference_tube() if args.scenario == "tube" else AorticArch.generate(args.arch, args.seed)
     t0 = time.perf_counter()
     sim = Simulation(WireSpec.jtip_paper(), arch.lumen_mesh(), arch.insertion_point, arch.insertion_direction,
                      substeps=args.substeps, newton_tolerance=args.newton_tolerance)
     setup = time.perf_counter() - t0
     rng = np.random.default_rng(0)
-    while sim.inserted_length < 150.0:  # insert 150 mm, steering randomly
-        sim.step(40.0, rng.uniform(-3.14, 3.14))
+    while sim.inserted_length < 150.0:  # insert 150 mm first
+        sim.step(40.0, 0.0 if args.scenario == "tube" else rng.uniform(-3.14, 3.14))
     totals, split, failures = [], np.zeros(3), 0
     iterations = []
     for k in range(args.steps):
-        # random actions biased forward so the wire stays deep in the arch
-        v = rng.uniform(-40.0, 40.0) if sim.inserted_length > 150.0 else 40.0
+        if args.scenario == "tube":
+            v, w = 25.0, 0.0  # the reference's steady insertion
+        else:  # random actions biased forward so the wire stays deep in the arch
+            v, w = (rng.uniform(-40.0, 40.0) if sim.inserted_length > 150.0 else 40.0), rng.uniform(-3.14, 3.14)
         try:
-            st = sim.step(v, rng.uniform(-3.14, 3.14))
+            st = sim.step(v, w)
         except Exception as exc:  # a failed step is reported, the run goes on from a reset
             failures += 1
             print(f"step {k}: {exc}")
@@ -58,6 +80,7 @@ def main() -> None:
     totals = np.array(totals)
     total = totals.sum()
     figures = {
+        "scenario": args.scenario,
         "cores": os.cpu_count(),
         "substeps": args.substeps,
         "newton_tolerance": args.newton_tolerance,
