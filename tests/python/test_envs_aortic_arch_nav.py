@@ -319,3 +319,20 @@ def test_rgb_array_frame(cache_dir):
     green = (img[:, :, 1] > 150) & (img[:, :, 0] < 80)
     assert red.any() and green.any()  # tracking points and target are drawn
     assert AorticArchNav(**TYPE_I).render_mode is None
+
+
+def test_async_vector_env_rollout(cache_dir):
+    # Worker processes, gymnasium's default autoreset mode (NEXT_STEP: the step after an episode
+    # ends returns the first observation of the next one).
+    vec = gym.vector.AsyncVectorEnv([lambda: make(cache_dir, max_episode_steps=4) for _ in range(2)])
+    assert vec.metadata.get("autoreset_mode", gym.vector.AutoresetMode.NEXT_STEP) == gym.vector.AutoresetMode.NEXT_STEP
+    obs, _ = vec.reset(seed=[0, 1])
+    assert obs.shape == (2, 16)
+    vec.action_space.seed(1)
+    ends = 0
+    for _ in range(10):
+        obs, rew, term, trunc, _ = vec.step(vec.action_space.sample())
+        assert np.all(np.abs(obs) <= 1.0) and np.all(np.isfinite(rew))
+        ends += int(np.sum(term | trunc))
+    assert ends >= 2
+    vec.close()

@@ -132,6 +132,11 @@ def _wire_from_dict(d: dict):
 class AorticArchNav(gym.Env):
     """Navigate the J-tip guidewire from the insertion point to a supra-aortic target.
 
+    **Vector envs**: works with ``gymnasium.vector.SyncVectorEnv`` and ``AsyncVectorEnv`` in their
+    default autoreset mode ``NEXT_STEP`` (the step after an episode ends returns the first
+    observation of the next episode); both are tested. Each worker process keeps its own geometry
+    cache (``set_geometry_cache_size``; one distance field is ~70-90 MB).
+
     **Action** ``Box(-1, 1, (2,), float32)``: (translation, rotation) speed commands, scaled by
     ``max_translation_speed`` (mm/s, default 40) and ``max_rotation_speed`` (rad/s, default
     3.14), held for one control period ``1 / control_frequency`` s (default 7.5 Hz). Out of
