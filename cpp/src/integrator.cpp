@@ -61,6 +61,16 @@ RodSystem::RodSystem(RodModel model) : model_(std::move(model)) {
   chord_.resize(n - 1);
 }
 
+void RodSystem::start_increment() {
+  // The references of the incremental potential (inertia, drag, load potentials) are the
+  // current state; the accumulated rotation increment starts at zero.
+  step_start_x_ = state_.position;
+  step_start_q_ = state_.orientation;
+  step_start_v_ = state_.velocity;
+  step_start_w_ = state_.angular_velocity;
+  for (auto& t : theta_acc_) t.setZero();
+}
+
 int RodSystem::check_node(int node) const {
   if (node < 0 || node >= model_.num_nodes) {
     std::ostringstream os;
@@ -654,10 +664,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   SolveReport report;
   step_backup_ = state_;  // copy-assignment reuses the buffers: no allocation
   const int n = model_.num_nodes;
-  step_start_x_ = state_.position;
-  step_start_q_ = state_.orientation;
-  step_start_v_ = state_.velocity;
-  step_start_w_ = state_.angular_velocity;
+  start_increment();
   // The wall, linearised at the start-of-step positions.
   if (wall_ && linearise_contacts() > 0) {
     report.status = SolveStatus::LeftLumen;
@@ -728,8 +735,7 @@ void RodSystem::element_strains(std::vector<ElementStrain>& out) const {
 
 IterationTiming RodSystem::time_newton_iteration(int repeats) {
   if (repeats < 1) throw std::invalid_argument("repeats must be >= 1");
-  step_start_x_ = state_.position;
-  for (auto& t : theta_acc_) t.setZero();
+  start_increment();
   SolveReport report;
   for (int r = 0; r < repeats; ++r) {
     auto t0 = Clock::now();
@@ -745,11 +751,7 @@ IterationTiming RodSystem::time_newton_iteration(int repeats) {
 }
 
 Eigen::MatrixXd RodSystem::dense_hessian(double dt) {
-  step_start_x_ = state_.position;
-  step_start_q_ = state_.orientation;
-  step_start_v_ = state_.velocity;
-  step_start_w_ = state_.angular_velocity;
-  for (auto& t : theta_acc_) t.setZero();
+  start_increment();
   assemble(dt, 1.0, true);
   const int n = model_.num_nodes;
   // Active blocks only (nodes first_..N-1).
@@ -766,10 +768,7 @@ Eigen::MatrixXd RodSystem::dense_hessian(double dt) {
 }
 
 Eigen::VectorXd RodSystem::dense_gradient(double dt) {
-  step_start_x_ = state_.position;
-  step_start_v_ = state_.velocity;
-  step_start_w_ = state_.angular_velocity;
-  for (auto& t : theta_acc_) t.setZero();
+  start_increment();
   assemble(dt, 1.0, false);
   Eigen::VectorXd g(6 * model_.num_nodes);
   for (int i = 0; i < model_.num_nodes; ++i) g.segment<6>(6 * i) = gradient_[i];

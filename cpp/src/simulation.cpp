@@ -213,10 +213,7 @@ void Simulation::collision_positions(std::vector<Vec3>& out) const {
   const double s_ins = total_length() - inserted_length_;
   const auto& pts = rod_.collision_points();
   for (int k = static_cast<int>(pts.size()) - 1; k >= 0; --k) {
-    const auto& c = pts[k];
-    const double s = rod_.model().abscissa[c.element] +
-                     c.t * (rod_.model().abscissa[c.element + 1] - rod_.model().abscissa[c.element]);
-    if (s >= s_ins) out.push_back(rod_.collision_point_position(k));
+    if (rod_.collision_point_abscissa(k) >= s_ins) out.push_back(rod_.collision_point_position(k));
   }
 }
 

@@ -100,6 +100,8 @@ class RodSystem {
   void set_wall(std::shared_ptr<const Wall> wall, const ContactParams& params,
                 std::vector<CollisionPoint> points);
   const std::vector<CollisionPoint>& collision_points() const { return points_; }
+  // Material abscissa of collision point k (m from the proximal end).
+  double collision_point_abscissa(int k) const { return point_abscissa_[k]; }
   // The contacts of the last step or static solve (points whose gap < alarm distance).
   void contacts(std::vector<ContactRecord>& out) const;
   // Collision points with material abscissa below s_min take no part in contact (the part of
@@ -134,6 +136,7 @@ class RodSystem {
 
  private:
   int check_node(int node) const;
+  void start_increment();
   // Assemble gradient and Hessian at the current iterate. dt = 0: static. Returns false if
   // anything is not finite.
   bool assemble(double dt, double load_scale, bool with_hessian);
