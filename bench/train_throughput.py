@@ -1,0 +1,111 @@
+"""Training throughput per embedder: exploration steps/s (worker processes, the policy acting)
+and gradient updates/s (the learner alone, then both at once), with the cpu-<embedder> presets.
+
+    python bench/train_throughput.py [--seconds 15] [--workers 2] [--embedders lstm ff none]
+
+Targets on a 2-core machine with cpu-lstm: >= 500 exploration steps/s in total and >= 25
+updates/s (batch 32 sequences) so that the paper's 1 update per 20 steps keeps pace.
+
+Exploration runs the untrained policy (stochastic SAC actions) in a type I arch (seed 0, scale
+1; the geometry is built before timing starts), so the wire's motion is that of near-random
+commands. The learner is timed on a replay of synthetic 150-step episodes (update cost does not
+depend on the data). Ends with one JSON line of the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+import torch
+
+from endoarch.rl import SAC, Episode, EpisodeReplay, SACSettings, apply_overrides, preset
+from endoarch.rl.collect import ProcessSource
+
+ENV = ["arch_types=['I']", "seeds=[0]", "width_scale=[1.0, 1.0]", "height_scale=[1.0, 1.0]",
+       "diameter_scale=1.0"]
+
+
+def synthetic_replay(n=200, T=150, seed=0) -> EpisodeReplay:
+    rng = np.random.default_rng(seed)
+    rep = EpisodeReplay(n, 16, 2)
+    for i in range(n):
+        rep.add(Episode(rng.uniform(-1, 1, (T + 1, 16)), rng.uniform(-1, 1, (T, 2)),
+                        rng.normal(size=T) * 0.01, terminated=i % 4 == 0))
+    return rep
+
+
+def time_updates(sac: SAC, cfg, rep, seconds: float, rng) -> float:
+    for _ in range(3):  # warm-up
+        sac.update(rep.sample(rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in))
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        sac.update(rep.sample(rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in))
+        n += 1
+    return n / (time.perf_counter() - t0)
+
+
+def time_exploration(cfg, sac: SAC, workers: int, seconds: float, learner=None) -> tuple[float, float]:
+    """(exploration steps/s, learner updates/s while exploring or 0)."""
+    src = ProcessSource(cfg.env_kwargs(), SACSettings.from_config(cfg), seed=1, num_workers=workers)
+    try:
+        src.broadcast(sac.actor_weights(), 1, False)
+        warm = set()
+        while len(warm) < workers:  # each worker built its geometry and finished an episode
+            for ep in src.collect(timeout=1.0):
+                warm.add(ep.info["worker"])
+        src.collect(timeout=0.0)
+        steps, updates, t0 = 0, 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            if learner is None:
+                steps += sum(len(e) for e in src.collect(timeout=0.2))
+            else:
+                steps += sum(len(e) for e in src.collect(timeout=0.0))
+                learner()
+                updates += 1
+        dt = time.perf_counter() - t0
+        steps += sum(len(e) for e in src.collect(timeout=0.0))  # episodes finished in the window
+        return steps / dt, updates / dt
+    finally:
+        src.close()
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seconds", type=float, default=15.0)
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 2)
+    p.add_argument("--embedders", nargs="+", default=["lstm", "ff", "none"])
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    rep = synthetic_replay()
+    results = {"cpus": os.cpu_count(), "workers": args.workers}
+    for emb in args.embedders:
+        cfg = apply_overrides(preset(f"cpu-{emb}"), ENV)
+        torch.manual_seed(0)
+        sac = SAC(SACSettings.from_config(cfg))
+        ups = time_updates(sac, cfg, rep, args.seconds, rng)
+        sps, _ = time_exploration(cfg, sac, args.workers, args.seconds)
+        both_sps, both_ups = time_exploration(
+            cfg, sac, max(1, args.workers - 1), args.seconds,
+            learner=lambda: sac.update(rep.sample(rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in)))
+        r = {"preset": f"cpu-{emb}", "updates_per_s": round(ups, 1), "explore_steps_per_s": round(sps, 1),
+             "concurrent_explore_steps_per_s": round(both_sps, 1), "concurrent_updates_per_s": round(both_ups, 1),
+             "batch": cfg.batch_size, "window": cfg.window, "burn_in": cfg.burn_in,
+             "embed_dim": cfg.embed_dim, "hidden": cfg.hidden}
+        results[emb] = r
+        print(f"cpu-{emb:<5} learner alone {ups:6.1f} updates/s | {args.workers} workers {sps:6.0f} steps/s | "
+              f"{max(1, args.workers - 1)} worker + learner: {both_sps:6.0f} steps/s, {both_ups:5.1f} updates/s",
+              flush=True)
+    lstm = results.get("lstm")
+    if lstm:
+        print(f"targets (cpu-lstm): >= 500 steps/s: {'met' if lstm['explore_steps_per_s'] >= 500 else 'NOT met'}; "
+              f">= 25 updates/s: {'met' if lstm['updates_per_s'] >= 25 else 'NOT met'}")
+    print(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()

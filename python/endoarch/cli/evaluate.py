@@ -1,0 +1,101 @@
+"""endoarch-eval: evaluate a trained controller on a fixed evaluation set.
+
+    endoarch-eval runs/quick-.../best.pt                      # the run's own evaluation episodes
+    endoarch-eval best.pt --evalset evalset.json --baselines random expert
+    endoarch-eval best.pt --episodes 200 --eval-max-steps 450 --out results/
+
+Prints a results table (overall and per target branch, like the paper's patient result),
+writes ``results.json`` and ``trajectories.png`` (example tip trajectories in the LAO view,
+like the paper's Fig. 6) into ``--out`` (default: the checkpoint's directory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _expert_factory():
+    try:
+        from endoarch.control import ExpertController
+    except ImportError as e:
+        raise SystemExit(f"endoarch-eval: the expert controller is not available ({e})")
+
+    class _Expert:
+        def __init__(self, env):
+            self.env, self.ctrl = env, ExpertController()
+
+        def reset(self):
+            if hasattr(self.ctrl, "reset"):
+                self.ctrl.reset(self.env)
+
+        def act(self, obs):
+            return self.ctrl.act(self.env)
+    return lambda env: _Expert(env)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="endoarch-eval", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("checkpoint", help="best.pt / last.pt or a run directory")
+    p.add_argument("--evalset", default=None, help="an eval-set JSON (endoarch-evalset); default: the "
+                                                   "run's seeded evaluation episodes")
+    p.add_argument("--episodes", type=int, default=None, help="episodes (default: the run's eval_episodes "
+                                                              "or the whole eval set)")
+    p.add_argument("--eval-max-steps", type=int, default=None, help="episode length (default: the run's)")
+    p.add_argument("--baselines", nargs="*", default=[], choices=["random", "expert"],
+                   help="also evaluate these controllers on the same episodes")
+    p.add_argument("--out", default=None, help="output directory (default: next to the checkpoint)")
+    p.add_argument("--trajectories", type=int, default=6, help="example trajectories in the PNG")
+    args = p.parse_args(argv)
+
+    from endoarch.rl import load_policy
+    from endoarch.rl.evaluation import RandomController, evaluate, format_table
+    from endoarch.rl.plots import plot_trajectories
+
+    ckpt = Path(args.checkpoint)
+    if not ckpt.exists():
+        print(f"endoarch-eval: error: {ckpt} does not exist", file=sys.stderr)
+        return 2
+    policy = load_policy(ckpt)
+    cfg = policy.config
+    env_kwargs = cfg.eval_env_kwargs()
+    if args.eval_max_steps:
+        env_kwargs["max_episode_steps"] = args.eval_max_steps
+    n = args.episodes
+    if n is None:
+        if args.evalset:
+            from endoarch.envs.evalset import EvalSet
+            n = len(EvalSet.load(args.evalset))
+        else:
+            n = cfg.eval_episodes
+    out = Path(args.out) if args.out else (ckpt if ckpt.is_dir() else ckpt.parent)
+    out.mkdir(parents=True, exist_ok=True)
+
+    from tqdm import tqdm
+    controllers = {"sac-" + cfg.embedder: lambda env: policy}
+    if "random" in args.baselines:
+        controllers["random"] = lambda env: RandomController(0)
+    if "expert" in args.baselines:
+        controllers["expert"] = _expert_factory()
+    results, examples = {}, None
+    for name, factory in controllers.items():
+        bar = tqdm(total=n, desc=name, unit="ep")
+        summary, records = evaluate(factory, env_kwargs, n, eval_seed=cfg.eval_seed, evalset=args.evalset,
+                                    record=examples is None, progress=lambda i, k: bar.update(1))
+        bar.close()
+        results[name] = summary
+        if examples is None:
+            examples = records
+    print(format_table(results))
+    (out / "results.json").write_text(json.dumps({"checkpoint": str(ckpt), "evalset": args.evalset,
+                                                  "episodes": n, "results": results}, indent=2))
+    png = plot_trajectories(examples, out / "trajectories.png", max_panels=args.trajectories)
+    print(f"[endoarch-eval] wrote {out / 'results.json'} and {png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,257 @@
+"""Training configuration: one typed dataclass, named presets, files and command-line overrides.
+
+Every field is documented where it is declared. A run directory stores the resolved config as
+``config.json``; ``endoarch-train --config FILE|PRESET key=value ...`` builds one.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+@dataclass
+class TrainConfig:
+    # ---------------------------------------------------------------- the task (environment)
+    arch_types: list[str] = field(default_factory=lambda: ["I", "II", "IV", "V", "VI", "VII"])
+    """Arch types of the training distribution (the paper: all six; V = Va/Vb)."""
+    seeds: list[int] | None = None
+    """Arch seeds to draw from; None = the full range (the paper's full variation)."""
+    width_scale: list[float] = field(default_factory=lambda: [0.7, 1.3])
+    """Width scale interval [lo, hi] (a single number as [x, x])."""
+    height_scale: list[float] = field(default_factory=lambda: [0.7, 1.3])
+    """Height scale interval [lo, hi]."""
+    diameter_scale: float = 0.75
+    """Vessel diameter scale (the paper's training set uses 0.75)."""
+    target_branches: list[str] | None = None
+    """Restrict targets to these branches (None: every supra-aortic branch)."""
+    friction: float = 0.1
+    """Coulomb wall friction coefficient."""
+    max_episode_steps: int = 150
+    """Training episode length in control steps (paper: 150 = 20 s at 7.5 Hz)."""
+    geometry_cache_size: int = 8
+    """Geometries (mesh + distance field, ~80 MB each) each process keeps in memory."""
+
+    # ---------------------------------------------------------------- networks
+    embedder: str = "lstm"
+    """Observation embedder: "lstm" (the paper's), "ff" (feedforward) or "none"."""
+    embed_dim: int = 500
+    """LSTM units / feedforward embedder width."""
+    hidden: list[int] = field(default_factory=lambda: [900, 900, 900, 900])
+    """Hidden layers of the policy and of each Q network."""
+
+    # ---------------------------------------------------------------- SAC
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak factor of the target networks (target embedder included)."""
+    lr: float = 3.2e-4
+    """Adam learning rate of the policy, the critics and the temperature."""
+    lr_end_factor: float = 0.15
+    """The learning rates decay linearly to lr * lr_end_factor at total_steps."""
+    embedder_lr: float | None = None
+    """Separate learning rate of the embedder (it belongs to the Q1 optimiser); None = lr."""
+    reward_scale: float = 1.0
+    """Factor on the env's rewards inside the learner (the paper's rewards are ~0.005 per step,
+    small next to the entropy bonus; SAC's usual remedy). Logs and evaluations report the env's
+    own rewards."""
+    init_temperature: float = 1.0
+    """Initial entropy temperature alpha (learned)."""
+    target_entropy: float = -2.0
+    """Target entropy of the temperature loss (-|A|)."""
+    grad_clip: float = 10.0
+    """Gradient-norm clip per optimiser step (0 = off)."""
+    batch_size: int = 32
+    """Sequences per gradient update."""
+    sampling: str = "episodes"
+    """Replay sampling: "episodes" (whole padded episodes from a zero state, the paper's) or
+    "windows" (random windows of `window` steps with a `burn_in` prefix that gets no loss)."""
+    window: int = 32
+    """Loss steps per sequence in "windows" sampling."""
+    burn_in: int = 16
+    """Steps before each window that only warm up the recurrent state (no loss)."""
+    replay_episodes: int = 10_000
+    """Replay capacity in episodes (oldest dropped first)."""
+    steps_per_update: float = 20.0
+    """Exploration steps per gradient update (paper: 20)."""
+    heatup_steps: int = 500_000
+    """Exploration steps with uniformly random actions before the policy acts (paper: 5e5)."""
+    exploration_noise: float = 0.0
+    """Std of extra Gaussian noise added to the policy's sampled actions while exploring."""
+    total_steps: int = 20_000_000
+    """Exploration steps of the whole run."""
+    max_minutes: float | None = None
+    """Wall-clock limit of the run (minutes); the run ends cleanly (final eval + checkpoint)."""
+
+    # ---------------------------------------------------------------- evaluation
+    eval_every: int = 250_000
+    """Exploration steps between evaluations."""
+    eval_episodes: int = 1000
+    """Episodes per evaluation (a fixed set: env seeds eval_seed, eval_seed + 1, ...)."""
+    eval_seed: int = 1_000_000
+    """First env seed of the fixed evaluation episodes."""
+    eval_max_steps: int = 450
+    """Evaluation episode length (paper: 450 = 60 s)."""
+    evalset: str | None = None
+    """An eval-set JSON (endoarch-evalset) used instead of seeded episodes."""
+
+    # ---------------------------------------------------------------- system
+    num_workers: int = 1
+    """Exploration worker processes (0: explore inline in the learner process)."""
+    torch_threads: int = 1
+    """Torch intra-op threads per process (1 suits small machines: one process per core)."""
+    weight_sync_every: int = 50
+    """Gradient updates between weight broadcasts to the workers."""
+    device: str = "cpu"
+    """Learner device ("cpu", "cuda")."""
+    seed: int = 0
+    """Seed of everything random (networks, replay sampling, worker environments)."""
+    checkpoint_every: int = 100_000
+    """Exploration steps between checkpoints (last.pt + replay)."""
+    checkpoint_replay_episodes: int | None = None
+    """Episodes of the replay saved with a checkpoint (None: all of it; the newest are kept)."""
+    log_every_episodes: int = 20
+    """Episodes between log lines / TensorBoard points."""
+    runs_dir: str = "runs"
+    """Parent directory of run directories."""
+    name: str | None = None
+    """Run directory name (default: preset/embedder + timestamp)."""
+    preset: str | None = None
+    """The preset this config started from (informational)."""
+
+    # ------------------------------------------------------------------ helpers
+    def validate(self) -> "TrainConfig":
+        if self.embedder not in ("lstm", "ff", "none"):
+            raise ValueError(f"embedder must be 'lstm', 'ff' or 'none', got {self.embedder!r}")
+        if self.sampling not in ("episodes", "windows"):
+            raise ValueError(f"sampling must be 'episodes' or 'windows', got {self.sampling!r}")
+        for name in ("embed_dim", "batch_size", "window", "replay_episodes", "total_steps",
+                     "eval_every", "eval_episodes", "eval_max_steps", "max_episode_steps",
+                     "checkpoint_every", "log_every_episodes", "torch_threads", "weight_sync_every"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        for name in ("burn_in", "heatup_steps", "num_workers"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        for name in ("lr", "steps_per_update", "init_temperature", "reward_scale"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.gamma <= 1 or not 0 < self.tau <= 1:
+            raise ValueError(f"gamma and tau must be in (0, 1], got {self.gamma}, {self.tau}")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ValueError(f"hidden must be a non-empty list of layer widths, got {self.hidden!r}")
+        if self.exploration_noise < 0 or self.grad_clip < 0:
+            raise ValueError("exploration_noise and grad_clip must be >= 0")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown config keys {sorted(unknown)}; known: {sorted(names)}")
+        return cls(**d).validate()
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of AorticArchNav for training episodes."""
+        return {"arch_types": list(self.arch_types),
+                "seeds": None if self.seeds is None else list(self.seeds),
+                "width_scale": tuple(self.width_scale), "height_scale": tuple(self.height_scale),
+                "diameter_scale": float(self.diameter_scale),
+                "target_branches": self.target_branches, "friction": self.friction,
+                "mode": "train", "max_episode_steps": self.max_episode_steps}
+
+    def eval_env_kwargs(self) -> dict[str, Any]:
+        kw = self.env_kwargs()
+        kw.update(mode="eval", max_episode_steps=self.eval_max_steps)
+        return kw
+
+
+# ---------------------------------------------------------------------- presets
+
+_PAPER = dict(embed_dim=500, hidden=[900, 900, 900, 900], lr=3.2e-4, heatup_steps=500_000,
+              total_steps=20_000_000, eval_every=250_000, eval_episodes=1000, num_workers=29,
+              device="cuda", checkpoint_every=250_000)
+# CPU-sized: the same experiment (full variation) with networks a 2-core machine can update at
+# the paper's 1:20 ratio (see bench/train_throughput.py).
+_CPU = dict(embed_dim=128, hidden=[256, 256], lr=3e-4, sampling="windows", window=16, burn_in=8,
+            heatup_steps=50_000, total_steps=2_000_000, eval_every=50_000, eval_episodes=100,
+            num_workers=1, checkpoint_every=50_000)
+# The quick demonstration: type I arches from a small seed set, small networks, a learner that
+# updates as often as it can afford (1 per 2 steps), short evaluations; ends after 14 minutes.
+_QUICK = dict(arch_types=["I"], seeds=[0, 1, 2, 3], width_scale=[1.0, 1.0], height_scale=[1.0, 1.0],
+              diameter_scale=1.0, embedder="lstm", embed_dim=64, hidden=[128, 128], lr=1e-3,
+              lr_end_factor=1.0, reward_scale=20.0, sampling="windows", window=16, burn_in=8, batch_size=32,
+              replay_episodes=2000, steps_per_update=2.0, heatup_steps=3000, total_steps=400_000,
+              max_minutes=14.0, eval_every=15_000, eval_episodes=24, eval_max_steps=150,
+              eval_seed=1_000_000, num_workers=1, checkpoint_every=15_000, log_every_episodes=20,
+              geometry_cache_size=4)
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "quick": _QUICK,
+    "paper-lstm": dict(_PAPER, embedder="lstm"),
+    "paper-ff": dict(_PAPER, embedder="ff"),
+    "paper-none": dict(_PAPER, embedder="none"),
+    "cpu-lstm": dict(_CPU, embedder="lstm"),
+    "cpu-ff": dict(_CPU, embedder="ff"),
+    "cpu-none": dict(_CPU, embedder="none"),
+}
+
+
+def preset(name: str) -> TrainConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; presets: {sorted(PRESETS)}")
+    return TrainConfig(**PRESETS[name], preset=name).validate()
+
+
+def load_config(spec: str | Path | None) -> TrainConfig:
+    """A preset name, a .json / .toml file (a full config or a partial one with an optional
+    "preset" key it starts from), or None (the quick preset)."""
+    if spec is None:
+        return preset("quick")
+    if str(spec) in PRESETS:
+        return preset(str(spec))
+    path = Path(spec)
+    if not path.is_file():
+        raise ValueError(f"--config {spec!r} is neither a preset ({', '.join(sorted(PRESETS))}) nor a file")
+    text = path.read_text()
+    data = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
+    base = preset(data["preset"]).to_dict() if data.get("preset") else TrainConfig().to_dict()
+    base.update(data)
+    return TrainConfig.from_dict(base)
+
+
+def _parse_value(text: str) -> Any:
+    low = text.strip().lower()
+    if low in ("none", "null"):
+        return None
+    if low in ("true", "false"):
+        return low == "true"
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def apply_overrides(cfg: TrainConfig, overrides: list[str]) -> TrainConfig:
+    """``key=value`` strings (values as Python literals: 3e-4, [256, 256], None, lstm)."""
+    d = cfg.to_dict()
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} must look like key=value")
+        key, value = item.split("=", 1)
+        key = key.strip().replace("-", "_")
+        if key not in d:
+            raise ValueError(f"unknown config key {key!r} in override {item!r}")
+        d[key] = _parse_value(value)
+    return TrainConfig.from_dict(d)

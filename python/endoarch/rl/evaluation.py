@@ -1,0 +1,124 @@
+"""Deterministic evaluation on a fixed set of episodes, with per-branch results.
+
+The fixed set is either an eval-set file (``endoarch-evalset``: preselected reachable
+(geometry, target) combinations, one per index) or seeded resets ``eval_seed + i`` of the
+evaluation environment (the same geometry and target for the same i, every time).
+
+A controller is anything with ``reset()`` and ``act(obs) -> action``; a factory
+``make(env) -> controller`` lets privileged baselines (the expert) see the environment.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Callable
+
+import numpy as np
+
+from .collect import make_env
+
+_ENVS: dict = {}  # evaluation envs per configuration (their geometry caches survive between calls)
+
+
+def eval_env(env_kwargs: dict, evalset: str | None = None, cache_size: int = 8):
+    key = (repr(sorted(env_kwargs.items())), evalset)
+    if key not in _ENVS:
+        kw = dict(env_kwargs)
+        if evalset is not None:
+            kw["evalset"] = evalset
+        _ENVS[key] = make_env(kw, cache_size)
+    return _ENVS[key]
+
+
+class RandomController:
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        return self.rng.uniform(-1, 1, 2).astype(np.float32)
+
+
+def evaluate(make_controller: Callable, env_kwargs: dict, n: int, *, eval_seed: int = 1_000_000,
+             evalset: str | None = None, record: bool = False, cache_size: int = 8,
+             progress=None) -> tuple[dict, list[dict]]:
+    """Run ``n`` fixed episodes; returns (summary, per-episode records)."""
+    env = eval_env(env_kwargs, evalset, cache_size)
+    base = env.unwrapped
+    records = []
+    for i in range(n):
+        if evalset is not None:
+            obs, info = env.reset(options={"evalset_index": i})
+        else:
+            obs, info = env.reset(seed=eval_seed + i)
+        ctrl = make_controller(env)
+        ctrl.reset()
+        tips = [base._frame.project(base.sim.tip_position)] if record else None
+        ret = 0.0
+        while True:
+            obs, r, terminated, truncated, info = env.step(ctrl.act(obs))
+            ret += r
+            if record:
+                tips.append(base._frame.project(base.sim.tip_position))
+            if terminated or truncated:
+                break
+        rec = {"index": i, "success": bool(info["success"]), "return": ret, "steps": info["steps"],
+               "average_translation_speed": info["average_translation_speed"],
+               "trajectory_length": info["trajectory_length"], "path_ratio": info["path_ratio"],
+               "max_contact_force": info["max_contact_force"],
+               "mean_contact_force": info["mean_contact_force"], "geometry_id": info["geometry_id"],
+               "target_branch": info["target_branch"], "sim_error": info.get("sim_error")}
+        if record:
+            rec["tip_2d"] = np.asarray(tips)
+            rec["target_2d"] = base._target_2d.copy()
+            rec["arch"] = base.arch
+            rec["frame"] = base._frame
+        records.append(rec)
+        if progress is not None:
+            progress(i + 1, n)
+    return summarize(records), records
+
+
+def summarize(records: list[dict]) -> dict:
+    def mean(key, rows):
+        return float(np.mean([r[key] for r in rows])) if rows else float("nan")
+    succ = [r for r in records if r["success"]]
+    out = {"episodes": len(records), "success": mean("success", records), "return": mean("return", records),
+           "average_translation_speed": mean("average_translation_speed", records),
+           "trajectory_length": mean("trajectory_length", records),
+           "trajectory_length_success": mean("trajectory_length", succ),
+           "path_ratio": mean("path_ratio", records),
+           "max_contact_force": mean("max_contact_force", records),
+           "mean_contact_force": mean("mean_contact_force", records),
+           "sim_errors": int(sum(r["sim_error"] is not None for r in records))}
+    by = defaultdict(list)
+    for r in records:
+        by[r["target_branch"]].append(r)
+    out["per_branch"] = {b: {"episodes": len(rows), "success": mean("success", rows),
+                             "trajectory_length": mean("trajectory_length", rows),
+                             "average_translation_speed": mean("average_translation_speed", rows)}
+                         for b, rows in sorted(by.items())}
+    return out
+
+
+def format_table(results: dict[str, dict]) -> str:
+    """Rows = controllers, then a per-branch success table."""
+    lines = [f"{'controller':<14} {'success':>8} {'speed mm/s':>11} {'traj mm':>9} {'path ratio':>11} "
+             f"{'max F N':>8} {'mean F N':>9} {'errors':>7} {'n':>5}"]
+    for name, s in results.items():
+        lines.append(f"{name:<14} {100 * s['success']:7.1f}% {s['average_translation_speed']:11.1f} "
+                     f"{s['trajectory_length']:9.1f} {s['path_ratio']:11.3f} {s['max_contact_force']:8.3f} "
+                     f"{s['mean_contact_force']:9.3f} {s['sim_errors']:7d} {s['episodes']:5d}")
+    branches = sorted({b for s in results.values() for b in s["per_branch"]})
+    lines.append("")
+    lines.append("success per target branch (episodes):")
+    lines.append(f"{'controller':<14} " + " ".join(f"{b:>12}" for b in branches))
+    for name, s in results.items():
+        cells = []
+        for b in branches:
+            pb = s["per_branch"].get(b)
+            cells.append(f"{100 * pb['success']:6.1f}% ({pb['episodes']:3d})" if pb else f"{'-':>12}")
+        lines.append(f"{name:<14} " + " ".join(f"{c:>12}" for c in cells))
+    return "\n".join(lines)

@@ -1,0 +1,317 @@
+"""The training loop: exploration workers -> episode replay -> SAC updates -> evaluation.
+
+A run directory holds ``config.json`` (the resolved config), ``episodes.csv`` (one row per
+exploration episode), ``eval.csv`` (one row per evaluation), ``tb/`` (TensorBoard),
+``last.pt`` + ``replay.npz`` (the resume point), ``best.pt`` (the best evaluation's policy),
+``curves.png`` and ``summary.json``.
+
+Resume (``train(resume=run_dir)``) restores networks, optimisers, temperature, counters, the
+learner's random states and the replay (all of it, or the newest ``checkpoint_replay_episodes``
+episodes). Workers restart with fresh environment seeds (a new generation), so a resumed run
+continues the same experiment but not bit for bit the same trajectory.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import random
+import time
+from collections import deque
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .collect import InlineSource, ProcessSource
+from .config import TrainConfig
+from .evaluation import evaluate
+from .replay import EpisodeReplay
+from .sac import SAC, ActorModel, Policy, SACSettings
+
+OBS_DIM, ACT_DIM = 16, 2
+EPISODE_FIELDS = ["episode", "env_steps", "updates", "wall_s", "return", "steps", "success",
+                  "path_ratio", "trajectory_length", "average_translation_speed",
+                  "max_contact_force", "geometry_id", "target_branch", "sim_error", "worker", "version"]
+EVAL_FIELDS = ["env_steps", "episodes", "updates", "wall_s", "eval_episodes", "success", "return",
+               "average_translation_speed", "trajectory_length", "trajectory_length_success",
+               "path_ratio", "max_contact_force", "mean_contact_force", "sim_errors"]
+
+
+class _CsvLog:
+    def __init__(self, path: Path, fields: list[str]):
+        new = not path.exists()
+        self.f = open(path, "a", newline="")
+        self.w = csv.DictWriter(self.f, fieldnames=fields, extrasaction="ignore")
+        if new:
+            self.w.writeheader()
+
+    def row(self, d: dict) -> None:
+        self.w.writerow(d)
+        self.f.flush()
+
+    def close(self):
+        self.f.close()
+
+
+def _tensorboard(path: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except Exception:  # tensorboard is a dependency; a broken install only loses the TB logs
+        return None
+    return SummaryWriter(str(path))
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig, run_dir: Path, progress: bool = True):
+        self.cfg, self.run_dir, self.show_progress = cfg.validate(), Path(run_dir), progress
+        torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        random.seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.settings = SACSettings.from_config(cfg, OBS_DIM, ACT_DIM)
+        self.sac = SAC(self.settings, cfg.device)
+        self.replay = EpisodeReplay(cfg.replay_episodes, OBS_DIM, ACT_DIM)
+        self.env_steps = self.episodes = self.version = self.generation = 0
+        self.wall_before = 0.0  # wall seconds of earlier sessions of this run (resume)
+        self.next_eval, self.next_ckpt = cfg.eval_every, cfg.checkpoint_every
+        self.best_success = -1.0
+        self.evals: list[dict] = []
+        self.sim_errors = 0
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self) -> None:
+        cfg = self.cfg
+        ckpt = {"config": cfg.to_dict(), "sac": self.sac.state_dict(),
+                "counters": {"env_steps": self.env_steps, "episodes": self.episodes,
+                             "version": self.version, "generation": self.generation,
+                             "wall_s": self.wall(), "next_eval": self.next_eval,
+                             "next_ckpt": self.next_ckpt, "best_success": self.best_success,
+                             "sim_errors": self.sim_errors},
+                "evals": self.evals,
+                "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state(),
+                        "python": random.getstate()}}
+        tmp = self.run_dir / "last.pt.tmp"
+        torch.save(ckpt, tmp)
+        os.replace(tmp, self.run_dir / "last.pt")
+        tmp = self.run_dir / "replay.tmp.npz"
+        np.savez(tmp, **self.replay.state(cfg.checkpoint_replay_episodes))
+        os.replace(tmp, self.run_dir / "replay.npz")
+
+    def load(self) -> None:
+        ckpt = torch.load(self.run_dir / "last.pt", weights_only=False)
+        self.sac.load_state_dict(ckpt["sac"])
+        c = ckpt["counters"]
+        self.env_steps, self.episodes, self.version = c["env_steps"], c["episodes"], c["version"]
+        self.generation = c["generation"] + 1
+        self.wall_before = c["wall_s"]
+        self.next_eval, self.next_ckpt, self.best_success = c["next_eval"], c["next_ckpt"], c["best_success"]
+        self.sim_errors = c["sim_errors"]
+        self.evals = ckpt["evals"]
+        self.rng.bit_generator.state = ckpt["rng"]["numpy"]
+        torch.set_rng_state(ckpt["rng"]["torch"])
+        random.setstate(ckpt["rng"]["python"])
+        with np.load(self.run_dir / "replay.npz") as z:
+            self.replay.load_state({k: z[k] for k in z.files})
+
+    def save_policy(self, path: Path) -> None:
+        torch.save({"config": self.cfg.to_dict(), "actor": self.sac.actor.state_dict(),
+                    "env_steps": self.env_steps, "evals": self.evals}, path)
+
+    def wall(self) -> float:
+        return self.wall_before + (time.time() - self.t0)
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self) -> dict:
+        cfg = self.cfg
+        actor = ActorModel(self.settings)
+        actor.load_state_dict(self.sac.actor.state_dict())
+        summary, _ = evaluate(lambda env: Policy(actor, deterministic=True), cfg.eval_env_kwargs(),
+                              cfg.eval_episodes, eval_seed=cfg.eval_seed, evalset=cfg.evalset,
+                              cache_size=cfg.geometry_cache_size)
+        row = {**summary, "eval_episodes": summary["episodes"], "env_steps": self.env_steps,
+               "episodes": self.episodes, "updates": self.sac.updates, "wall_s": round(self.wall(), 1)}
+        self.evals.append(row)
+        self.eval_log.row(row)
+        if self.tb is not None:
+            for k in ("success", "average_translation_speed", "trajectory_length", "max_contact_force", "return"):
+                self.tb.add_scalar(f"eval/{k}", row[k], self.env_steps)
+        if summary["success"] > self.best_success:
+            self.best_success = summary["success"]
+            self.save_policy(self.run_dir / "best.pt")
+        try:
+            from .plots import plot_runs
+            plot_runs([self.run_dir], self.run_dir / "curves.png")
+        except Exception as e:  # a plotting problem must not end a training run
+            print(f"[endoarch-train] plotting failed: {e}")
+        return row
+
+    # ------------------------------------------------------------------ the loop
+    def _due_updates(self) -> int:
+        cfg = self.cfg
+        if self.env_steps < cfg.heatup_steps or len(self.replay) == 0:
+            return 0
+        return int((self.env_steps - cfg.heatup_steps) / cfg.steps_per_update) + 1
+
+    def _broadcast(self, source) -> None:
+        self.version += 1
+        source.broadcast(self.sac.actor_weights(), self.version, self.env_steps < self.cfg.heatup_steps)
+
+    def _on_episode(self, ep) -> None:
+        self.replay.add(ep)
+        self.env_steps += len(ep)
+        self.episodes += 1
+        i = ep.info
+        if i.get("sim_error"):
+            self.sim_errors += 1
+        self.recent.append(float(i.get("success", False)))
+        self.recent_ratio.append(float(i.get("path_ratio", 1.0)))
+        self.ep_log.row({"episode": self.episodes, "env_steps": self.env_steps, "updates": self.sac.updates,
+                         "wall_s": round(self.wall(), 2), "steps": len(ep), **i})
+        if self.tb is not None and self.episodes % self.cfg.log_every_episodes == 0:
+            self.tb.add_scalar("explore/success_rate", float(np.mean(self.recent)), self.env_steps)
+            self.tb.add_scalar("explore/path_ratio", float(np.mean(self.recent_ratio)), self.env_steps)
+            self.tb.add_scalar("explore/return", i.get("return", 0.0), self.env_steps)
+            self.tb.add_scalar("train/alpha", self.sac.alpha, self.env_steps)
+            if self.last_losses:
+                for k, v in self.last_losses.items():
+                    self.tb.add_scalar(f"train/{k}", v, self.env_steps)
+
+    def run(self) -> dict:
+        cfg = self.cfg
+        self.t0 = time.time()
+        self.ep_log = _CsvLog(self.run_dir / "episodes.csv", EPISODE_FIELDS)
+        self.eval_log = _CsvLog(self.run_dir / "eval.csv", EVAL_FIELDS)
+        self.tb = _tensorboard(self.run_dir / "tb")
+        self.recent: deque = deque(maxlen=100)
+        self.recent_ratio: deque = deque(maxlen=100)
+        self.last_losses: dict = {}
+        env_kwargs = cfg.env_kwargs()
+        if cfg.num_workers == 0:
+            source = InlineSource(env_kwargs, self.settings, cfg.seed, cfg.exploration_noise,
+                                  cfg.geometry_cache_size, self.generation)
+        else:
+            source = ProcessSource(env_kwargs, self.settings, cfg.seed, cfg.num_workers,
+                                   cfg.exploration_noise, cfg.geometry_cache_size, cfg.torch_threads,
+                                   self.generation)
+        bar = None
+        if self.show_progress:
+            from tqdm import tqdm
+            bar = tqdm(total=cfg.total_steps, initial=self.env_steps, unit="step", dynamic_ncols=True,
+                       desc=f"train {cfg.embedder}", mininterval=1.0)
+        deadline = None if cfg.max_minutes is None else self.t0 + 60.0 * cfg.max_minutes
+        stop_reason = "total_steps"
+        rate_t, rate_steps, rate_updates = time.time(), self.env_steps, self.sac.updates
+        sps = ups = 0.0
+        last_line = time.time()
+        try:
+            self._broadcast(source)
+            heating = self.env_steps < cfg.heatup_steps
+            updates_since_sync = 0
+            while self.env_steps < cfg.total_steps:
+                if deadline is not None and time.time() >= deadline:
+                    stop_reason = "max_minutes"
+                    break
+                behind = self._due_updates() - self.sac.updates
+                before = self.env_steps
+                for ep in source.collect(timeout=0.0 if behind > 0 else 0.5):
+                    self._on_episode(ep)
+                if bar is not None and self.env_steps > before:
+                    bar.update(self.env_steps - before)
+                # Updates to keep the update-to-data ratio, in slices so episodes keep flowing in.
+                for _ in range(min(self._due_updates() - self.sac.updates, 25)):
+                    frac = min(1.0, self.env_steps / cfg.total_steps)
+                    self.sac.set_lr_factor(1.0 - (1.0 - cfg.lr_end_factor) * frac)
+                    batch = self.replay.sample(self.rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in)
+                    self.last_losses = self.sac.update(batch)
+                    updates_since_sync += 1
+                    if not all(math.isfinite(v) for v in self.last_losses.values()):
+                        raise FloatingPointError(f"non-finite SAC losses {self.last_losses} at update "
+                                                 f"{self.sac.updates}: lower lr or raise grad_clip")
+                if updates_since_sync >= cfg.weight_sync_every or (heating and self.env_steps >= cfg.heatup_steps):
+                    heating = self.env_steps < cfg.heatup_steps
+                    self._broadcast(source)
+                    updates_since_sync = 0
+                if self.env_steps >= self.next_eval:
+                    self.evaluate()
+                    self.next_eval += cfg.eval_every
+                if self.env_steps >= self.next_ckpt:
+                    self.save()
+                    self.next_ckpt += cfg.checkpoint_every
+                now = time.time()
+                if now - rate_t >= 5.0:
+                    sps = (self.env_steps - rate_steps) / (now - rate_t)
+                    ups = (self.sac.updates - rate_updates) / (now - rate_t)
+                    rate_t, rate_steps, rate_updates = now, self.env_steps, self.sac.updates
+                ev = self.evals[-1]["success"] if self.evals else float("nan")
+                if bar is None and now - last_line >= 30.0:  # periodic log lines without a bar
+                    last_line = now
+                    print(f"[endoarch-train] {self.env_steps} steps {self.episodes} episodes "
+                          f"{self.sac.updates} updates | explore succ {np.mean(self.recent) if self.recent else 0:.2f} "
+                          f"path ratio {np.mean(self.recent_ratio) if self.recent_ratio else 1:.2f} | eval {ev:.2f} | "
+                          f"{sps:.0f} steps/s {ups:.1f} upd/s | alpha {self.sac.alpha:.3f}", flush=True)
+                if bar is not None:
+                    bar.set_postfix_str(f"succ {np.mean(self.recent) if self.recent else 0:.2f} "
+                                        f"eval {ev:.2f} {sps:.0f} st/s {ups:.0f} upd/s", refresh=False)
+        finally:
+            source.close()
+            if bar is not None:
+                bar.close()
+        if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
+            self.evaluate()
+        self.save()
+        summary = {"run_dir": str(self.run_dir), "stop_reason": stop_reason, "env_steps": self.env_steps,
+                   "episodes": self.episodes, "updates": self.sac.updates, "wall_s": round(self.wall(), 1),
+                   "sim_error_episodes": self.sim_errors, "best_eval_success": self.best_success,
+                   "final_eval": {k: v for k, v in self.evals[-1].items()}}
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+        self.ep_log.close()
+        self.eval_log.close()
+        if self.tb is not None:
+            self.tb.close()
+        return summary
+
+
+def new_run_dir(cfg: TrainConfig) -> Path:
+    name = cfg.name or f"{cfg.preset or cfg.embedder}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    path = Path(cfg.runs_dir) / name
+    if (path / "last.pt").exists():
+        raise FileExistsError(f"{path} already holds a run; use --resume {path} or another name")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def train(cfg: TrainConfig | None = None, *, resume: str | Path | None = None, progress: bool = True) -> dict:
+    """Run (or resume) a training run; returns its summary (also in RUN_DIR/summary.json)."""
+    if resume is not None:
+        run_dir = Path(resume)
+        if not (run_dir / "last.pt").exists():
+            raise FileNotFoundError(f"--resume {run_dir}: no last.pt checkpoint there")
+        saved = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
+        if cfg is not None:  # overrides of a resumed run (e.g. more total_steps)
+            saved = cfg
+        trainer = Trainer(saved, run_dir, progress)
+        trainer.load()
+    else:
+        cfg = cfg or TrainConfig()
+        run_dir = new_run_dir(cfg)
+        trainer = Trainer(cfg, run_dir, progress)
+    (run_dir / "config.json").write_text(json.dumps(trainer.cfg.to_dict(), indent=2))
+    return trainer.run()
+
+
+def load_policy(path: str | Path, deterministic: bool = True) -> Policy:
+    """A controller (``reset()``, ``act(obs)``) from best.pt / last.pt or a run directory."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "best.pt" if (path / "best.pt").exists() else path / "last.pt"
+    ckpt = torch.load(path, weights_only=False)
+    cfg = TrainConfig.from_dict(ckpt["config"])
+    actor = ActorModel(SACSettings.from_config(cfg, OBS_DIM, ACT_DIM))
+    actor.load_state_dict(ckpt["actor"] if "actor" in ckpt else ckpt["sac"]["actor"])
+    policy = Policy(actor, deterministic)
+    policy.config = cfg
+    return policy

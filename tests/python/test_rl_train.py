@@ -1,0 +1,161 @@
+"""End-to-end: tiny training runs of each embedder (train, evaluate, checkpoint, resume), configs
+and the command-line tools."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from endoarch.rl import PRESETS, TrainConfig, apply_overrides, load_config, load_policy, preset, train
+from endoarch.rl.collect import InlineSource
+from endoarch.rl.sac import SACSettings
+
+TINY = ["arch_types=['I']", "seeds=[0]", "width_scale=[1.0, 1.0]", "height_scale=[1.0, 1.0]",
+        "diameter_scale=1.0", "embed_dim=8", "hidden=[16, 16]", "batch_size=4", "window=6", "burn_in=3",
+        "max_episode_steps=20", "heatup_steps=40", "steps_per_update=4", "total_steps=120",
+        "eval_every=60", "eval_episodes=2", "eval_max_steps=15", "checkpoint_every=60",
+        "num_workers=0", "max_minutes=None", "geometry_cache_size=2"]
+
+
+def _tiny(tmp_path, *extra):
+    return apply_overrides(preset("quick"), TINY + [f"runs_dir='{tmp_path}'", *extra])
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("embedder", ["lstm", "ff", "none"])
+def test_tiny_run_trains_evaluates_checkpoints_and_resumes(tmp_path, embedder):
+    cfg = _tiny(tmp_path, f"embedder='{embedder}'", f"name='{embedder}'")
+    s = train(cfg, progress=False)
+    run = tmp_path / embedder
+    assert s["env_steps"] >= 120 and s["stop_reason"] == "total_steps"
+    # updates keep the configured ratio after heat-up: (steps - 40) / 4 + 1
+    assert s["updates"] == int((s["env_steps"] - 40) / 4) + 1
+    for f in ("config.json", "episodes.csv", "eval.csv", "last.pt", "replay.npz", "best.pt",
+              "summary.json", "curves.png"):
+        assert (run / f).exists(), f
+    assert len(list((run / "tb").iterdir())) >= 1
+    evals = _rows(run / "eval.csv")
+    assert [int(r["env_steps"]) for r in evals][0] >= 60 and len(evals) >= 2
+    episodes = _rows(run / "episodes.csv")
+    assert sum(int(r["steps"]) for r in episodes) == s["env_steps"]
+
+    # resume with a larger budget: counters, replay and networks continue
+    before = torch.load(run / "last.pt", weights_only=False)
+    cfg2 = apply_overrides(TrainConfig.from_dict(json.loads((run / "config.json").read_text())),
+                           ["total_steps=200"])
+    s2 = train(cfg2, resume=run, progress=False)
+    assert s2["env_steps"] >= 200 and s2["episodes"] > s["episodes"]
+    assert s2["updates"] == int((s2["env_steps"] - 40) / 4) + 1
+    after = torch.load(run / "last.pt", weights_only=False)
+    assert after["counters"]["generation"] == 1
+    assert len(_rows(run / "episodes.csv")) == s2["episodes"]
+    # the resumed learner started from the saved weights (then trained on)
+    k = next(iter(before["sac"]["actor"]))
+    assert not torch.equal(before["sac"]["actor"][k], after["sac"]["actor"][k])
+
+    pol = load_policy(run)
+    pol.reset()
+    a = pol.act(np.zeros(16, np.float32))
+    assert a.shape == (2,) and np.all(np.abs(a) <= 1)
+
+
+def test_inline_training_is_reproducible(tmp_path):
+    out = []
+    for name in ("a", "b"):
+        s = train(_tiny(tmp_path, f"name='{name}'", "total_steps=80", "eval_every=1000"), progress=False)
+        out.append((s, torch.load(tmp_path / name / "last.pt", weights_only=False)["sac"]["actor"]))
+    assert out[0][0]["final_eval"]["return"] == out[1][0]["final_eval"]["return"]
+    for k in out[0][1]:
+        assert torch.equal(out[0][1][k], out[1][1][k])
+
+
+def test_worker_process_run(tmp_path):
+    s = train(_tiny(tmp_path, "name='proc'", "num_workers=1", "total_steps=80", "eval_every=1000"),
+              progress=False)
+    assert s["env_steps"] >= 80
+    rows = _rows(tmp_path / "proc" / "episodes.csv")
+    assert {r["worker"] for r in rows} == {"0"}
+    # the first episodes are heat-up (version 1); later ones used broadcast weights
+    assert int(rows[-1]["version"]) >= 1
+
+
+def test_sim_error_ends_the_episode_and_training_goes_on(tmp_path, monkeypatch):
+    from endoarch.sim import Simulation, SimulationError
+    calls = {"n": 0}
+    real = Simulation.step
+
+    def flaky(self, *a, **k):
+        calls["n"] += 1
+        if calls["n"] % 7 == 0:
+            raise SimulationError("injected divergence")
+        return real(self, *a, **k)
+    monkeypatch.setattr(Simulation, "step", flaky)
+    s = train(_tiny(tmp_path, "name='err'", "total_steps=60", "eval_every=1000"), progress=False)
+    assert s["sim_error_episodes"] >= 1
+    rows = _rows(tmp_path / "err" / "episodes.csv")
+    assert any("injected" in r["sim_error"] for r in rows)
+
+
+def test_presets_and_overrides():
+    assert {"quick", "paper-lstm", "paper-ff", "paper-none", "cpu-lstm", "cpu-ff", "cpu-none"} <= set(PRESETS)
+    assert load_config(None).preset == "quick"
+    p = preset("paper-lstm")
+    assert (p.embedder, p.gamma, p.tau, p.target_entropy, p.steps_per_update, p.batch_size) == \
+        ("lstm", 0.99, 0.005, -2.0, 20.0, 32)
+    assert p.hidden == [900, 900, 900, 900] and p.heatup_steps == 500_000 and p.lr_end_factor == 0.15
+    assert preset("cpu-ff").embedder == "ff" and preset("cpu-none").embedder == "none"
+    cfg = apply_overrides(preset("quick"), ["embedder=ff", "hidden=[32, 32]", "evalset=None", "lr=1e-3"])
+    assert cfg.embedder == "ff" and cfg.hidden == [32, 32] and cfg.lr == 1e-3
+    with pytest.raises(ValueError, match="unknown config key 'nope'"):
+        apply_overrides(cfg, ["nope=1"])
+    with pytest.raises(ValueError, match="embedder must be"):
+        apply_overrides(cfg, ["embedder=gru"])
+    with pytest.raises(ValueError, match="batch_size"):
+        apply_overrides(cfg, ["batch_size=0"])
+    with pytest.raises(ValueError, match="key=value"):
+        apply_overrides(cfg, ["embedder"])
+    with pytest.raises(ValueError, match="neither a preset"):
+        load_config("no-such-preset")
+
+
+def test_config_files(tmp_path):
+    (tmp_path / "a.toml").write_text('preset = "cpu-ff"\nlr = 1e-4\nhidden = [64, 64]\n')
+    cfg = load_config(tmp_path / "a.toml")
+    assert cfg.embedder == "ff" and cfg.lr == 1e-4 and cfg.hidden == [64, 64]
+    (tmp_path / "b.json").write_text(json.dumps(preset("cpu-lstm").to_dict()))
+    assert load_config(tmp_path / "b.json") == preset("cpu-lstm")
+
+
+def test_inline_source_heatup_actions_are_uniform():
+    cfg = _tiny("/tmp")
+    src = InlineSource(cfg.env_kwargs(), SACSettings.from_config(cfg), seed=0)
+    ep = src.collect()[0]
+    assert ep.actions.min() < -0.5 and ep.actions.max() > 0.5 and len(ep) == 20
+
+
+def test_cli_train_eval_plot(tmp_path, capsys):
+    from endoarch.cli import evaluate as cli_eval
+    from endoarch.cli import plot as cli_plot
+    from endoarch.cli import train as cli_train
+    assert cli_train.main(["--list-presets"]) == 0
+    assert "cpu-lstm" in capsys.readouterr().out
+    assert cli_train.main(["--no-progress", *TINY, f"runs_dir='{tmp_path}'", "name='cli'",
+                           "total_steps=60", "eval_every=1000"]) == 0
+    assert "final evaluation" in capsys.readouterr().out
+    run = tmp_path / "cli"
+    assert cli_eval.main([str(run / "best.pt"), "--episodes", "2", "--baselines", "random"]) == 0
+    out = capsys.readouterr().out
+    assert "success per target branch" in out and "random" in out
+    res = json.loads((run / "results.json").read_text())
+    assert set(res["results"]) == {"sac-lstm", "random"} and res["results"]["random"]["episodes"] == 2
+    assert (run / "trajectories.png").stat().st_size > 1000
+    assert cli_plot.main([str(run), "--out", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 1000
+    assert cli_train.main(["bad_key=1"]) == 2
+    assert cli_eval.main([str(tmp_path / "missing.pt")]) == 2
