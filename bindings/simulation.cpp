@@ -32,8 +32,9 @@ void bind_simulation(py::module_& m) {
                        double friction, int substeps, double max_translation_speed, double max_rotation_speed,
                        double tip_element_length, double shaft_element_length, double damping_rate,
                        double normal_stiffness, int max_newton_iterations, double newton_tolerance, bool kinematic_twist,
-                       double max_insertion_force) {
+                       double max_insertion_force, bool hold_when_stuck) {
              SimulationOptions o;
+             o.hold_when_stuck = hold_when_stuck;
              o.substeps = substeps;
              o.kinematic_twist = kinematic_twist;
              o.max_insertion_force = max_insertion_force;
@@ -60,7 +61,7 @@ void bind_simulation(py::module_& m) {
            py::arg("tip_element_length") = 1.5e-3, py::arg("shaft_element_length") = 4e-3,
            py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e4, py::arg("max_newton_iterations") = 40,
            py::arg("newton_tolerance") = 1e-7, py::arg("kinematic_twist") = false,
-           py::arg("max_insertion_force") = 2.0,
+           py::arg("max_insertion_force") = 2.0, py::arg("hold_when_stuck") = true,
            py::keep_alive<1, 3>())
       .def("reset", &Simulation::reset, py::arg("inserted_length") = 0.0, py::arg("rotation") = 0.0)
       .def("step",
@@ -76,6 +77,7 @@ void bind_simulation(py::module_& m) {
              d["backtracks"] = st.backtracks;
              d["regularisations"] = st.regularisations;
              d["stalled_substeps"] = st.stalled_substeps;
+             d["held_substeps"] = st.held_substeps;
              d["seconds_assembly"] = st.seconds_assembly;
              d["seconds_factor"] = st.seconds_factor;
              d["seconds_solve"] = st.seconds_solve;

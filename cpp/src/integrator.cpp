@@ -218,6 +218,7 @@ int RodSystem::linearise_contacts() {
     if (!point_in_contact_range(k)) continue;
     const Vec3 p = collision_point_position(static_cast<int>(k));
     const WallSample w = wall_->sample(p);
+    st.lin_point = p;  // also the reference of follow_contacts' motion test
     if (!w.valid) {
       if (w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band
       continue;                         // far inside the lumen: no wall within reach
@@ -228,6 +229,33 @@ int RodSystem::linearise_contacts() {
     st.lin_valid = true;
   }
   return escaped;
+}
+
+int RodSystem::follow_contacts() {
+  // Inside a dynamic Newton solve: points that moved more than kFollowDistance from where the wall
+  // was last sampled for them get a fresh sample (a snapping shaft slides millimetres along a
+  // curved wall within one substep, past what one tangent plane describes). Cheap: a distance test
+  // per point, an SDF sample only for the points that moved.
+  constexpr double kFollowDistance = 1.5e-3;  // above a substep's insertion at full speed (0.67 mm)
+  int changed = 0;
+  for (size_t k = 0; k < points_.size(); ++k) {
+    if (!point_in_contact_range(k)) continue;
+    ContactState& st = contact_[k];
+    const Vec3 p = collision_point_position(static_cast<int>(k));
+    if ((p - st.lin_point).squaredNorm() < kFollowDistance * kFollowDistance) continue;
+    const WallSample w = wall_->sample(p);
+    st.lin_point = p;
+    if (!w.valid) {  // far inside (no wall within reach) or escaped (caught by the final check)
+      changed += st.lin_valid ? 1 : 0;
+      st.lin_valid = false;
+      continue;
+    }
+    st.lin_normal = w.normal;
+    st.lin_distance = w.distance;
+    st.lin_valid = true;
+    ++changed;
+  }
+  return changed;
 }
 
 int RodSystem::missed_contacts(double penetration_tolerance) const {
@@ -244,6 +272,19 @@ int RodSystem::missed_contacts(double penetration_tolerance) const {
     else if (contact_[k].lin_valid && w.valid && gap < -penetration_tolerance) ++missed;
   }
   return missed;
+}
+
+int RodSystem::penetrating_points(double penetration_tolerance) const {
+  // Points really through the wall: beyond the distance field's reach outside, or deeper than the
+  // tolerance (points that only came within the alarm distance are not counted).
+  int through = 0;
+  for (size_t k = 0; k < points_.size(); ++k) {
+    if (!point_in_contact_range(k)) continue;
+    const WallSample w = wall_->sample(collision_point_position(static_cast<int>(k)));
+    if ((!w.valid && w.distance < 0.0) || (w.valid && w.distance - points_[k].radius < -penetration_tolerance))
+      ++through;
+  }
+  return through;
 }
 
 double RodSystem::contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const {
@@ -612,6 +653,12 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     theta_acc_.swap(trial_theta_);
     phi_current = phi;
     ++report.iterations;
+    // Dynamic steps follow the wall with the points that slid far: the potential changed, so
+    // its value is recomputed and the iteration goes on.
+    if (dt > 0.0 && wall_ && follow_contacts() > 0) {
+      phi_current = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
+      continue;
+    }
     if (step_norm < options.step_tolerance) return SolveStatus::Converged;
   }
   // Out of iterations but crawling within a factor 100 of the tolerance (non-smooth contact
@@ -658,6 +705,10 @@ SolveReport RodSystem::solve_static(int load_steps, const NewtonOptions& options
   return report;
 }
 
+// Re-linearisation rounds of a dynamic step: a buckled shaft that snaps slides collision points
+// millimetres along a curved wall within one substep, past what one tangent plane describes.
+constexpr int kRelinearisations = 10;
+
 SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   if (!(std::isfinite(dt) && dt > 0.0))
     throw std::invalid_argument("dt must be a finite number > 0 s, got " + std::to_string(dt));
@@ -684,14 +735,14 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   }
   report.status = newton(dt, 1.0, options, report);
   // Points that were far from any wall when the step began but reached one during it were not
-  // linearised: re-linearise at the reached positions and solve again (at most twice; a point that
+  // linearised: re-linearise at the reached positions and solve again (a few rounds; a point that
   // left the distance field's reach makes the step fail, and the caller retries a shorter one).
-  for (int round = 0; wall_ && report.ok() && round < 3 && missed_contacts(5e-5) > 0; ++round) {
+  for (int round = 0; wall_ && report.ok() && round < kRelinearisations && missed_contacts(5e-5) > 0; ++round) {
     if (linearise_contacts() > 0) report.status = SolveStatus::LeftLumen;
     else report.status = newton(dt, 1.0, options, report);
   }
   // Still through the wall by more than 0.1 mm: the step fails (the caller retries shorter ones).
-  if (wall_ && report.ok() && missed_contacts(1e-4) > 0) report.status = SolveStatus::LeftLumen;
+  if (wall_ && report.ok() && penetrating_points(1e-4) > 0) report.status = SolveStatus::LeftLumen;
   if (!report.ok()) {
     state_ = step_backup_;
     return report;

@@ -138,7 +138,28 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
   StepStats stats;
   for (int k = 0; k < options_.substeps; ++k) {
     SolveReport last;
-    if (!advance(dt, v, w, 0, stats, last)) {
+    // Once the insertion force limit (or a hold, below) has stopped the advance, the rest of this
+    // control step holds the inserted length: a jammed wire would fail again in every substep, and
+    // each failed try costs a full solve.
+    const bool holding = stats.stalled_substeps > 0 || stats.held_substeps > 0;
+    const double v_k = holding && v > 0.0 ? 0.0 : v;
+    const double length_k = inserted_length_, rotation_k = rotation_;
+    bool ok = advance(dt, v_k, w, 0, stats, last);
+    // A tip jammed against the wall that the push (or twist) would drive through it, even in the
+    // smallest bisection: redo the substep holding the inserted length, then also the rotation
+    // (the wire slips in the operator's hand, as at the insertion force limit).
+    for (int hold = 0; !ok && options_.hold_when_stuck && hold < 2; ++hold) {
+      const double w_h = hold == 0 ? w : 0.0;
+      if (hold == 0 && v_k == 0.0) continue;  // already holding the insertion: go on to the twist
+      if (hold == 1 && w == 0.0) break;
+      inserted_length_ = length_k;
+      rotation_ = rotation_k;
+      place_outside_nodes(0.0);
+      rod_.set_state(substep_backup_[0]);  // the state at the start of this substep
+      ++stats.held_substeps;
+      ok = advance(dt, 0.0, w_h, 0, stats, last);
+    }
+    if (!ok) {
       // Back to the start of the control step.
       inserted_length_ = length0;
       rotation_ = rotation0;

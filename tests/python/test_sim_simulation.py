@@ -123,7 +123,7 @@ def test_a_failed_step_raises_and_the_simulation_can_be_reset(arch_vessel):
         sim.step(40.0, 0.0)
     arch, vessel = arch_vessel
     strict = Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction,
-                        max_newton_iterations=1)
+                        max_newton_iterations=1, hold_when_stuck=False)
     with pytest.raises(SimulationError, match="failed"):
         for _ in range(30):
             before = strict.wire_positions()
@@ -132,3 +132,35 @@ def test_a_failed_step_raises_and_the_simulation_can_be_reset(arch_vessel):
     strict.reset()
     assert strict.inserted_length == 0.0
     del sim
+
+
+def test_a_jammed_push_is_held_instead_of_failing():
+    """A recorded scenario (type I arch seed 0, forward-biased random commands from
+    default_rng(3)) in which a step fails even at the smallest bisection without
+    hold_when_stuck; with it (the default) the same step goes through holding the proximal end
+    (step()["held_substeps"] > 0). If a core change makes the first run pass, refresh the scenario."""
+    from endoarch.envs import AorticArchNav
+
+    def run(hold):
+        env = AorticArchNav(arch_types=["I"], seeds=[0], width_scale=1.0, height_scale=1.0,
+                            max_episode_steps=55, sim_options={"hold_when_stuck": hold})
+        env.reset(seed=3)
+        rng = np.random.default_rng(3)
+        held = 0
+        step = env.unwrapped.sim.step
+
+        def counting(*a, **k):
+            nonlocal held
+            stats = step(*a, **k)
+            held += stats["held_substeps"]
+            return stats
+        env.unwrapped.sim.step = counting
+        while True:
+            _, _, term, trunc, info = env.step(np.array([rng.uniform(0.3, 1.0), rng.uniform(-1, 1)]))
+            if term or trunc:
+                return info, held
+
+    info, _ = run(False)
+    assert "sim_error" in info and info["steps"] == 51
+    info, held = run(True)
+    assert "sim_error" not in info and info["steps"] == 55 and held > 0

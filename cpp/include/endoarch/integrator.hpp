@@ -154,6 +154,11 @@ class RodSystem {
   int linearise_contacts();
   // Points the substep's wall linearisation got wrong (see integrator.cpp).
   int missed_contacts(double penetration_tolerance) const;
+  // Re-sample the wall for points that moved far since their last sample (see integrator.cpp);
+  // returns how many linearisations changed.
+  int follow_contacts();
+  // Points through the wall by more than the tolerance (or beyond the field's reach outside).
+  int penetrating_points(double penetration_tolerance) const;
 
   RodModel model_;
   RodState state_;

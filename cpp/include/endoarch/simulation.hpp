@@ -38,6 +38,11 @@ struct SimulationOptions {
   // A substep whose Newton solve fails is retried as two half steps, down to 2^-max_bisections of
   // the substep (snap-through of the tip, sudden contact changes); only then the step fails.
   int max_bisections = 4;
+  // A substep that still fails at the smallest bisection (typically a tip jammed against the wall
+  // that the commanded push would drive through it) is redone holding the inserted length, then
+  // also the rotation; the rest of the control step holds the inserted length. Only if holding
+  // fails too does the step raise. false: such a substep fails the step at once.
+  bool hold_when_stuck = true;
   // false: rotation reaches the deployed wire through its torsional stiffness (physical);
   // true: the reference's kinematic twist, every rest frame turned at once (for parity with
   // SOFA/BeamAdapter-trained policies: no torsional wind-up, friction cannot resist it).
@@ -61,7 +66,9 @@ struct StepStats {
   int bisections = 0;
   int backtracks = 0;
   int regularisations = 0;
-  int stalled_substeps = 0;  // substeps in which the insertion force limit stopped the advance
+  int stalled_substeps = 0;  // substeps in which the insertion force limit stopped the advance (the
+                             // rest of the control step then holds the inserted length)
+  int held_substeps = 0;     // substeps redone holding the proximal end (hold_when_stuck)
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
 };
 

@@ -43,6 +43,10 @@ class Simulation:
     reproduces the reference simulator's rotation model (all rest frames turned at once).
     ``max_insertion_force`` (N): a substep whose advance would compress the wire at the insertion
     point beyond it is redone without advancing (the wire slips in the operator's hand; 0 = off).
+    ``hold_when_stuck``: a substep that fails even at the smallest bisection (a tip jammed against
+    the wall that the push would drive through it) is redone holding the inserted length, then
+    the rotation too, and the step goes on (``step()["held_substeps"]`` counts them); False: the
+    step fails at once.
     ``contact_stiffness`` (N/m) is the penalty of the augmented Lagrangian; the multiplier update
     carries the accuracy, so a softer value mostly makes Newton cheaper.
     """
@@ -53,7 +57,8 @@ class Simulation:
                  tip_element_length: float = 1.5, shaft_element_length: float = 4.0,
                  damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
                  newton_tolerance: float = 1e-7, contact_stiffness: float = 1e4,
-                 kinematic_twist: bool = False, max_insertion_force: float = 2.0):
+                 kinematic_twist: bool = False, max_insertion_force: float = 2.0,
+                 hold_when_stuck: bool = True):
         for name, value in (("friction", friction), ("max_translation_speed", max_translation_speed),
                             ("max_rotation_speed", max_rotation_speed), ("sdf_spacing", sdf_spacing)):
             if not np.isfinite(value) or value < 0 or (value == 0 and name != "friction"):
@@ -80,7 +85,7 @@ class Simulation:
             shaft_element_length=shaft_element_length * MM, damping_rate=float(damping_rate),
             max_newton_iterations=int(max_newton_iterations), newton_tolerance=float(newton_tolerance),
             normal_stiffness=float(contact_stiffness), kinematic_twist=bool(kinematic_twist),
-            max_insertion_force=float(max_insertion_force))
+            max_insertion_force=float(max_insertion_force), hold_when_stuck=bool(hold_when_stuck))
 
     def reset(self, inserted_length: float = 0.0, rotation: float = 0.0) -> None:
         """Back to ``inserted_length`` mm inserted (rest shape) and ``rotation`` rad."""
