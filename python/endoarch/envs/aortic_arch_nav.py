@@ -20,6 +20,7 @@ from gymnasium import spaces
 from endoarch.anatomy import AorticArch, GeometryDistribution
 from endoarch.sim import Simulation, SimulationError, VesselMesh, WireSpec
 
+from .evalset import EvalSet, as_evalset
 from .observation import TrackingFrame, observation_vector, tracking_points
 
 #: Episode lengths of the paper at 7.5 Hz: 20 s in training, 60 s in evaluation.
@@ -186,7 +187,15 @@ class AorticArchNav(gym.Env):
     episodes per geometry (1 = a new one every episode). ``target_branches``: restrict targets
     to these branches. ``reset(options=...)`` accepts ``"geometry"`` (an AorticArch or a
     generate dict) and ``"target"`` (a branch name, a 3-D point in mm, or ``(branch, point)``)
-    to fix an episode, e.g. for evaluation sets.
+    to fix an episode.
+
+    **Evaluation sets** (``evalset``: an :class:`~endoarch.envs.evalset.EvalSet` or the path of
+    its JSON file, see ``endoarch-evalset``): every ``reset()`` takes the set's next entry in
+    order (geometry and target; cycling after the last), deterministically: nothing is drawn
+    from ``np_random`` for them. ``reset(options={"evalset_index": i})`` picks entry
+    ``i % len(evalset)`` (later resets go on from ``i + 1``); ``info["evalset_index"]`` says
+    which entry the episode runs. The geometry keywords are then not used for choosing episodes
+    (explicit ``"geometry"`` / ``"target"`` reset options still override an entry).
 
     Meshes are cached on disk under ``cache_dir`` (default: the anatomy package's cache) and
     the simulator's vessel (distance field) per geometry in a process-wide LRU, so episodes
@@ -208,7 +217,7 @@ class AorticArchNav(gym.Env):
                  max_episode_steps: int | None = None, target_threshold: float = 5.0,
                  cache_dir=None, state3d: bool = False, random_start_rotation: bool = False,
                  render_mode: str | None = None, render_size: tuple[int, int] = (256, 256),
-                 sim_options: dict | None = None, wire_spec=None):
+                 sim_options: dict | None = None, wire_spec=None, evalset=None):
         super().__init__()
         # ---- validation: every bad value raises a ValueError that names its keyword
         self.friction = _positive("friction", friction, allow_zero=True)
@@ -248,6 +257,9 @@ class AorticArchNav(gym.Env):
         self.state3d = bool(state3d)
         self.random_start_rotation = bool(random_start_rotation)
         self.wire_spec = wire_spec  # None -> WireSpec.jtip_paper(), built lazily (picklable)
+        self.evalset: EvalSet | None = None if evalset is None else as_evalset(evalset)
+        self._evalset_next = 0
+        self._evalset_index: int | None = None
 
         shortcuts = {k: v for k, v in (("arch_types", arch_types), ("seeds", seeds),
                                        ("width_scale", width_scale), ("height_scale", height_scale),
@@ -369,9 +381,14 @@ class AorticArchNav(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = set(options) - {"geometry", "target"}
+        unknown = set(options) - {"geometry", "target", "evalset_index"}
         if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; known: geometry, target")
+            raise ValueError(f"unknown reset options {sorted(unknown)}; known: geometry, target, evalset_index")
+        self._evalset_index = None
+        if self.evalset is not None:
+            self._evalset_entry(options)
+        elif options.get("evalset_index") is not None:
+            raise ValueError("reset option evalset_index needs an env made with evalset=...")
         if seed is not None:
             self._key = None  # a seeded reset draws its geometry afresh: reproducible
         key, arch, vessel = self._pick_geometry(options)
@@ -407,6 +424,22 @@ class AorticArchNav(gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._observation(), self._info()
+
+    def _evalset_entry(self, options: dict) -> None:
+        """Fill the episode's geometry and target from the eval set's next (or chosen) entry."""
+        i = options.pop("evalset_index", None)
+        if i is None:
+            i = self._evalset_next
+        elif isinstance(i, bool) or not isinstance(i, (int, np.integer)) or i < 0:
+            raise ValueError(f"evalset_index must be an integer >= 0, got {i!r}")
+        i = int(i) % len(self.evalset)
+        entry = self.evalset[i]
+        self._evalset_next = (i + 1) % len(self.evalset)
+        self._evalset_index = i
+        if options.get("geometry") is None:
+            options["geometry"] = entry.geometry
+        if options.get("target") is None:
+            options["target"] = (entry.target_branch, entry.target_point)
 
     def step(self, action):
         if self._needs_reset or self.sim is None:
@@ -471,6 +504,8 @@ class AorticArchNav(gym.Env):
             "target_branch": self.target_branch,
             "target_point": self.target.copy(),
         }
+        if self._evalset_index is not None:
+            info["evalset_index"] = self._evalset_index
         if self.state3d:
             info["state3d"] = {"tracking": self._tracking_3d.copy(),
                                "tracking_previous": self._prev_3d.copy(),
