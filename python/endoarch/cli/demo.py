@@ -1,7 +1,7 @@
 """endoarch-demo: the paper's J-tip guidewire bending under a tip load (static, geometrically
 exact), then springing back (backward-Euler dynamics). Prints a table and writes a PNG.
 
-This is the main job until the training pipeline exists.
+(The main job of the README is now endoarch-train; this demo shows the rod core alone.)
 """
 
 from __future__ import annotations

@@ -112,7 +112,10 @@ def _worker_main(worker: int, env_kwargs: dict, settings: SACSettings, seed: int
         actor = ActorModel(settings)
         rng = np.random.default_rng(seed)
         version, random_actions, first_seed = -1, True, seed
+        parent = mp.parent_process()
         while not stop.is_set():
+            if parent is not None and not parent.is_alive():
+                return  # the learner was killed: do not linger as an orphan
             msg = None
             try:  # the newest weights win; block only until the first ones arrive
                 msg = weights_q.get(timeout=1.0) if version < 0 else weights_q.get_nowait()

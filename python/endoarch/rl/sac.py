@@ -122,24 +122,25 @@ class SAC:
         (all four normally; the routing tests drive them one at a time)."""
         dev = self.device
         obs = torch.as_tensor(batch["obs"], device=dev)          # (B, L+1, D)
-        act = torch.as_tensor(batch["actions"], device=dev)      # (B, L, A)
-        rew = torch.as_tensor(batch["rewards"], device=dev) * self.s.reward_scale  # (B, L)
-        done = torch.as_tensor(batch["done"], device=dev)
-        mask = torch.as_tensor(batch["mask"], device=dev)
-        n = mask.sum().clamp_min(1.0)
-
-        def masked_mean(x):
-            return (x * mask).sum() / n
+        mask = torch.as_tensor(batch["mask"], device=dev)        # (B, L)
+        # The embedder runs over whole sequences (burn-in and padding included, so the recurrent
+        # state is right); the heads only see the loss steps: padded and burn-in steps are
+        # dropped here and contribute nothing to any loss.
+        loss_steps = mask.nonzero(as_tuple=True)
+        act = torch.as_tensor(batch["actions"], device=dev)[loss_steps]
+        rew = torch.as_tensor(batch["rewards"], device=dev)[loss_steps] * self.s.reward_scale
+        done = torch.as_tensor(batch["done"], device=dev)[loss_steps]
 
         z_all, _ = self.embedder.forward_seq(obs)                # gradient -> embedder via Q1 only
-        z, z_next = z_all[:, :-1], z_all[:, 1:].detach()
+        z = z_all[:, :-1][loss_steps]
+        z_next = z_all[:, 1:][loss_steps].detach()
         zd = z.detach()
         alpha = self.log_alpha.exp().detach()
 
         with torch.no_grad():
             zt_all, _ = self.embedder_target.forward_seq(obs)
             a_next, logp_next = self.policy(z_next)
-            zt_next = zt_all[:, 1:]
+            zt_next = zt_all[:, 1:][loss_steps]
             q_next = torch.min(self.q1_target(zt_next, a_next), self.q2_target(zt_next, a_next))
             y = rew + self.s.gamma * (1.0 - done) * (q_next - alpha * logp_next)
 
@@ -148,11 +149,11 @@ class SAC:
         # then each optimiser clips and steps its own parameters.
         critic_loss, critic_opts = 0.0, []
         if "q1" in losses:
-            q1_loss = masked_mean((self.q1(z, act) - y) ** 2)
+            q1_loss = torch.mean((self.q1(z, act) - y) ** 2)
             critic_loss, out["q1_loss"] = critic_loss + q1_loss, q1_loss.item()
             critic_opts.append(self.q1_opt)
         if "q2" in losses:
-            q2_loss = masked_mean((self.q2(zd, act) - y) ** 2)
+            q2_loss = torch.mean((self.q2(zd, act) - y) ** 2)
             critic_loss, out["q2_loss"] = critic_loss + q2_loss, q2_loss.item()
             critic_opts.append(self.q2_opt)
         if critic_opts:
@@ -165,19 +166,19 @@ class SAC:
                 self.q1.requires_grad_(False)
                 self.q2.requires_grad_(False)
                 q_new = torch.min(self.q1(zd, a_new), self.q2(zd, a_new))
-                policy_loss = masked_mean(alpha * logp - q_new)
+                policy_loss = torch.mean(alpha * logp - q_new)
                 self._step([self.policy_opt], policy_loss)
                 self.q1.requires_grad_(True)
                 self.q2.requires_grad_(True)
                 out["policy_loss"] = policy_loss.item()
             if "alpha" in losses:
-                alpha_loss = -masked_mean(self.log_alpha * (logp.detach() + self.s.target_entropy))
+                alpha_loss = -torch.mean(self.log_alpha * (logp.detach() + self.s.target_entropy))
                 self._step([self.alpha_opt], alpha_loss)
-            out["entropy"] = -masked_mean(logp.detach()).item()
+            out["entropy"] = -torch.mean(logp.detach()).item()
         self._polyak()
         self.updates += 1
         out["alpha"] = self.alpha
-        out["q_mean"] = masked_mean(y).item()
+        out["q_mean"] = torch.mean(y).item()
         return out
 
     @torch.no_grad()
