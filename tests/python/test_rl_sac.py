@@ -207,7 +207,7 @@ def test_log_std_is_clamped():
     _, logp = pol(torch.zeros(10, 3))
     assert torch.all(torch.isfinite(logp))
     # with std = e^2 the log-density of u is bounded below by the clamp: no -inf/NaN
-    assert math.isfinite(float(logp.mean()))
+    assert math.isfinite(logp.detach().mean().item())
 
 
 def test_temperature_moves_towards_target_entropy():

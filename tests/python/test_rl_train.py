@@ -124,6 +124,14 @@ def test_presets_and_overrides():
         load_config("no-such-preset")
 
 
+def test_gpu_preset_without_a_gpu_is_a_clear_error(tmp_path):
+    cfg = apply_overrides(preset("paper-lstm"), [f"runs_dir='{tmp_path}'", "device='cuda:0'"])
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA GPU")
+    with pytest.raises(ValueError, match="no CUDA GPU"):
+        train(cfg, progress=False)
+
+
 def test_config_files(tmp_path):
     (tmp_path / "a.toml").write_text('preset = "cpu-ff"\nlr = 1e-4\nhidden = [64, 64]\n')
     cfg = load_config(tmp_path / "a.toml")

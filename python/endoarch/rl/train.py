@@ -68,6 +68,9 @@ def _tensorboard(path: Path):
 class Trainer:
     def __init__(self, cfg: TrainConfig, run_dir: Path, progress: bool = True):
         self.cfg, self.run_dir, self.show_progress = cfg.validate(), Path(run_dir), progress
+        if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"device={cfg.device!r} but torch sees no CUDA GPU here; pass device=cpu "
+                             "(and a cpu-* preset: the paper-* networks are GPU-sized)")
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
         random.seed(cfg.seed)
