@@ -22,18 +22,8 @@ def _expert_factory():
         from endoarch.control import ExpertController
     except ImportError as e:
         raise SystemExit(f"endoarch-eval: the expert controller is not available ({e})")
-
-    class _Expert:
-        def __init__(self, env):
-            self.env, self.ctrl = env, ExpertController()
-
-        def reset(self):
-            if hasattr(self.ctrl, "reset"):
-                self.ctrl.reset(self.env)
-
-        def act(self, obs):
-            return self.ctrl.act(self.env)
-    return lambda env: _Expert(env)
+    # Built with its env, the expert has the controller interface: reset(), act(obs).
+    return lambda env: ExpertController(env)
 
 
 def main(argv=None) -> int:

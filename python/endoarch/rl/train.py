@@ -293,10 +293,10 @@ def train(cfg: TrainConfig | None = None, *, resume: str | Path | None = None, p
         run_dir = Path(resume)
         if not (run_dir / "last.pt").exists():
             raise FileNotFoundError(f"--resume {run_dir}: no last.pt checkpoint there")
-        saved = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
-        if cfg is not None:  # overrides of a resumed run (e.g. more total_steps)
-            saved = cfg
-        trainer = Trainer(saved, run_dir, progress)
+        # cfg: the saved config with overrides (e.g. more total_steps), or None for the saved one
+        if cfg is None:
+            cfg = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
+        trainer = Trainer(cfg, run_dir, progress)
         trainer.load()
     else:
         cfg = cfg or TrainConfig()
