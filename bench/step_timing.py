@@ -48,12 +48,14 @@ def main() -> None:
     parser.add_argument("--arch", default="I")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--newton-tolerance", type=float, default=1e-7, help="relative to the wire length")
+    parser.add_argument("--snap-damping-rate", type=float, default=1e4, help="1/s, 0 = off (Simulation option)")
     args = parser.parse_args()
 
     arch = reference_tube() if args.scenario == "tube" else AorticArch.generate(args.arch, args.seed)
     t0 = time.perf_counter()
     sim = Simulation(WireSpec.jtip_paper(), arch.lumen_mesh(), arch.insertion_point, arch.insertion_direction,
-                     substeps=args.substeps, newton_tolerance=args.newton_tolerance)
+                     substeps=args.substeps, newton_tolerance=args.newton_tolerance,
+                     snap_damping_rate=args.snap_damping_rate)
     setup = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     while sim.inserted_length < 150.0:  # insert 150 mm first
@@ -83,6 +85,7 @@ def main() -> None:
         "scenario": args.scenario,
         "cores": os.cpu_count(),
         "substeps": args.substeps,
+        "snap_damping_rate": args.snap_damping_rate,
         "newton_tolerance": args.newton_tolerance,
         "setup_seconds": round(setup, 2),
         "median_ms_per_step": round(float(np.median(totals)) * 1e3, 3),

@@ -25,6 +25,9 @@ Vec3 vec3(const std::vector<double>& v, const char* name) {
 void bind_simulation(py::module_& m) {
   py::register_exception<SimulationError>(m, "SimulationError", PyExc_RuntimeError);
 
+  py::class_<SimulationSnapshot>(m, "SimulationSnapshot",
+                                 "Opaque full state of a Simulation (Simulation.snapshot / restore).");
+
   py::class_<Simulation>(m, "Simulation",
                          "Guidewire inserted and rotated at its proximal end in a rigid vessel (SI units).")
       .def(py::init([](const WireSpec& wire, std::shared_ptr<VesselSdf> sdf, bool exact_contact,
@@ -32,9 +35,10 @@ void bind_simulation(py::module_& m) {
                        double friction, int substeps, double max_translation_speed, double max_rotation_speed,
                        double tip_element_length, double shaft_element_length, double damping_rate,
                        double normal_stiffness, int max_newton_iterations, double newton_tolerance, bool kinematic_twist,
-                       double max_insertion_force, bool hold_when_stuck) {
+                       double max_insertion_force, bool hold_when_stuck, double snap_damping_rate) {
              SimulationOptions o;
              o.hold_when_stuck = hold_when_stuck;
+             o.snap_damping_rate = snap_damping_rate;
              o.substeps = substeps;
              o.kinematic_twist = kinematic_twist;
              o.max_insertion_force = max_insertion_force;
@@ -61,8 +65,10 @@ void bind_simulation(py::module_& m) {
            py::arg("tip_element_length") = 1.5e-3, py::arg("shaft_element_length") = 4e-3,
            py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e4, py::arg("max_newton_iterations") = 40,
            py::arg("newton_tolerance") = 1e-7, py::arg("kinematic_twist") = false,
-           py::arg("max_insertion_force") = 2.0, py::arg("hold_when_stuck") = true,
+           py::arg("max_insertion_force") = 2.0, py::arg("hold_when_stuck") = true, py::arg("snap_damping_rate") = 1e4,
            py::keep_alive<1, 3>())
+      .def("snapshot", &Simulation::snapshot, "The full state; restore() returns to it exactly.")
+      .def("restore", &Simulation::restore, py::arg("snapshot"))
       .def("reset", &Simulation::reset, py::arg("inserted_length") = 0.0, py::arg("rotation") = 0.0)
       .def("step",
            [](Simulation& s, double v, double w, double duration) {
@@ -78,6 +84,7 @@ void bind_simulation(py::module_& m) {
              d["regularisations"] = st.regularisations;
              d["stalled_substeps"] = st.stalled_substeps;
              d["held_substeps"] = st.held_substeps;
+             d["damped_substeps"] = st.damped_substeps;
              d["seconds_assembly"] = st.seconds_assembly;
              d["seconds_factor"] = st.seconds_factor;
              d["seconds_solve"] = st.seconds_solve;

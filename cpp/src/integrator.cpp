@@ -99,6 +99,15 @@ void RodSystem::set_state(const RodState& s) {
 
 void RodSystem::reset_to_rest() { state_ = RodState::at_rest(model_); }
 
+void RodSystem::restore_state(const RodState& s, const std::vector<ContactState>& contacts) {
+  const size_t n = static_cast<size_t>(model_.num_nodes);
+  if (s.position.size() != n || s.orientation.size() != n || s.velocity.size() != n ||
+      s.angular_velocity.size() != n || contacts.size() != points_.size())
+    throw std::invalid_argument("snapshot does not belong to this rod (node or collision point count differs)");
+  state_ = s;
+  contact_ = contacts;
+}
+
 void RodSystem::set_node_force(int node, const Vec3& f) {
   check_node(node);
   if (!f.allFinite()) throw std::invalid_argument("force must be finite");

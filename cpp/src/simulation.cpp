@@ -40,6 +40,8 @@ void SimulationOptions::validate() const {
   require_positive(shaft_point_spacing, "shaft_point_spacing");
   if (!(damping_rate >= 0.0)) throw std::invalid_argument("damping_rate must be >= 0");
   if (!(max_insertion_force >= 0.0)) throw std::invalid_argument("max_insertion_force must be >= 0 (0 = no limit)");
+  if (!(snap_damping_rate >= 0.0 && std::isfinite(snap_damping_rate)))
+    throw std::invalid_argument("snap_damping_rate must be a finite number >= 0 (0 = off)");
   contact.validate();
 }
 
@@ -125,6 +127,22 @@ void Simulation::reset(double inserted_length, double rotation) {
   rod_.set_state(s);
 }
 
+SimulationSnapshot Simulation::snapshot() const {
+  return SimulationSnapshot{rod_.state(), rod_.contact_states(), inserted_length_, rotation_};
+}
+
+void Simulation::restore(const SimulationSnapshot& snap) {
+  if (!(std::isfinite(snap.inserted_length) && snap.inserted_length >= 0.0 && snap.inserted_length <= total_length()) ||
+      !std::isfinite(snap.rotation))
+    throw std::invalid_argument("snapshot: inserted length or rotation out of range");
+  if (snap.rod.position.size() != rod_.state().position.size() || snap.contacts.size() != rod_.contact_states().size())
+    throw std::invalid_argument("snapshot does not belong to this simulation (node or collision point count differs)");
+  inserted_length_ = snap.inserted_length;
+  rotation_ = snap.rotation;
+  place_outside_nodes(0.0);                       // base node, clamp, active part, rest twist
+  rod_.restore_state(snap.rod, snap.contacts);   // then the saved poses and velocities exactly
+}
+
 StepStats Simulation::step(double translation_speed, double rotation_speed, double duration) {
   if (!std::isfinite(translation_speed)) throw std::invalid_argument("translation_speed must be finite");
   if (!std::isfinite(rotation_speed)) throw std::invalid_argument("rotation_speed must be finite");
@@ -175,20 +193,43 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
   return stats;
 }
 
+SolveReport Simulation::solve_substep(const RodState& before, double length0, double rotation0, double dt,
+                                      double v, double w, bool retry, StepStats& stats) {
+  if (retry) {  // back to the start of the substep (rod_.step restored the rod, not the insertion)
+    inserted_length_ = length0;
+    rotation_ = rotation0;
+    place_outside_nodes(0.0);
+    rod_.set_state(before);
+  }
+  inserted_length_ = std::clamp(length0 + v * dt, 0.0, total_length());
+  rotation_ = rotation0 + w * dt;
+  place_outside_nodes((inserted_length_ - length0) / dt);
+  const SolveReport r = rod_.step(dt, options_.newton);
+  stats.newton_iterations += r.iterations;
+  stats.backtracks += r.backtracks;
+  stats.regularisations += r.regularisations;
+  stats.seconds_assembly += r.seconds_assembly;
+  stats.seconds_factor += r.seconds_factor;
+  stats.seconds_solve += r.seconds_solve;
+  return r;
+}
+
 bool Simulation::advance(double dt, double v, double w, int depth, StepStats& stats, SolveReport& last) {
   const double length0 = inserted_length_, rotation0 = rotation_;
   RodState& before = substep_backup_[depth];  // one buffer per bisection depth: no allocation
   before = rod_.state();
-  inserted_length_ = std::clamp(inserted_length_ + v * dt, 0.0, total_length());
-  rotation_ += w * dt;
-  place_outside_nodes((inserted_length_ - length0) / dt);
-  last = rod_.step(dt, options_.newton);
-  stats.newton_iterations += last.iterations;
-  stats.backtracks += last.backtracks;
-  stats.regularisations += last.regularisations;
-  stats.seconds_assembly += last.seconds_assembly;
-  stats.seconds_factor += last.seconds_factor;
-  stats.seconds_solve += last.seconds_solve;
+  last = solve_substep(before, length0, rotation0, dt, v, w, false, stats);
+  // Snap damping (see SimulationOptions): heavier drag once even the smallest bisection failed
+  // (a shorter step does not help a snap: the wire's inertia is negligible at any step used here).
+  if (!last.ok() && depth == options_.max_bisections && options_.snap_damping_rate > 0.0) {
+    const double base_rate = rod_.damping_rate;
+    for (int k = 0; k < 3 && !last.ok(); ++k) {
+      rod_.damping_rate = options_.snap_damping_rate * std::pow(10.0, k);
+      last = solve_substep(before, length0, rotation0, dt, v, w, true, stats);
+    }
+    rod_.damping_rate = base_rate;
+    if (last.ok()) ++stats.damped_substeps;
+  }
   if (last.ok()) {
     if (options_.max_insertion_force > 0.0 && v > 0.0 && inserted_length_ > length0 &&
         insertion_force() > options_.max_insertion_force) {
@@ -202,12 +243,13 @@ bool Simulation::advance(double dt, double v, double w, int depth, StepStats& st
     }
     return true;
   }
-  if (depth >= options_.max_bisections) return false;
-  // rod_.step restored its state; undo the insertion increment and try two half steps.
+  // rod_.step restored its state; undo the insertion increment.
   inserted_length_ = length0;
   rotation_ = rotation0;
   place_outside_nodes(0.0);
   rod_.set_state(before);
+  if (depth >= options_.max_bisections) return false;
+  // Two half steps.
   ++stats.bisections;
   return advance(0.5 * dt, v, w, depth + 1, stats, last) && advance(0.5 * dt, v, w, depth + 1, stats, last);
 }

@@ -147,6 +147,40 @@ TEST(Simulation, Case13SubstepInvarianceInACurvedTube) {
   }
 }
 
+TEST(Simulation, SnapshotRestoresTheStateExactly) {
+  // Push and twist a J-tip along a curved tube with friction, take a snapshot, run on, go back:
+  // the steps after the snapshot repeat bit for bit (contact multipliers and anchors included).
+  SimulationOptions o;
+  o.substeps = 4;
+  const double rc = 0.05, rt = 3e-3;
+  Simulation sim(WireSpec::jtip_paper(), std::make_shared<TorusWall>(rc, rt), Vec3(rc, 0, 0), Vec3(0, 1, 0), o);
+  for (int k = 0; k < 6; ++k) sim.step(0.03, 1.0, kControl);
+  const SimulationSnapshot snap = sim.snapshot();
+  auto run = [&]() {
+    std::vector<std::vector<Vec3>> shapes;
+    for (int k = 0; k < 4; ++k) {
+      sim.step(0.03, k % 2 ? -2.0 : 2.0, kControl);
+      shapes.emplace_back();
+      sim.wire_positions(shapes.back());
+    }
+    return shapes;
+  };
+  const auto first = run();
+  std::vector<ContactRecord> contacts;
+  sim.contacts(contacts);
+  ASSERT_FALSE(contacts.empty());  // the scenario exercises contact and friction state
+  sim.restore(snap);
+  EXPECT_EQ(sim.inserted_length(), snap.inserted_length);
+  const auto second = run();
+  for (size_t k = 0; k < first.size(); ++k) {
+    ASSERT_EQ(first[k].size(), second[k].size());
+    for (size_t i = 0; i < first[k].size(); ++i) EXPECT_EQ(first[k][i], second[k][i]) << "step " << k << " node " << i;
+  }
+  // A snapshot of another wire is rejected.
+  Simulation other(WireSpec::straight_sample(0.3), nullptr, Vec3::Zero(), Vec3::UnitZ(), o);
+  EXPECT_THROW(other.restore(snap), std::invalid_argument);
+}
+
 TEST(Simulation, BadInputIsRejected) {
   EXPECT_THROW(Simulation(WireSpec::jtip_paper(), nullptr, Vec3::Zero(), Vec3::Zero()), std::invalid_argument);
   EXPECT_THROW(Simulation(WireSpec::jtip_paper(), std::make_shared<TorusWall>(0.05, 2e-3), Vec3::Zero(), Vec3::UnitY()),
@@ -157,4 +191,7 @@ TEST(Simulation, BadInputIsRejected) {
   SimulationOptions o;
   o.substeps = 0;
   EXPECT_THROW(Simulation(WireSpec::jtip_paper(), nullptr, Vec3::Zero(), Vec3::UnitZ(), o), std::invalid_argument);
+  SimulationOptions d;
+  d.snap_damping_rate = -1.0;
+  EXPECT_THROW(Simulation(WireSpec::jtip_paper(), nullptr, Vec3::Zero(), Vec3::UnitZ(), d), std::invalid_argument);
 }

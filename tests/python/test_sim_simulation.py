@@ -67,6 +67,31 @@ def test_same_inputs_give_bitwise_the_same_outputs(arch_vessel):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
+def test_snapshot_and_restore_repeat_the_steps_bit_for_bit(arch_vessel):
+    sim = make_sim(arch_vessel)
+    for _ in range(25):
+        sim.step(40.0, 1.5)
+    snap = sim.snapshot()
+
+    def run():
+        out = []
+        for k in range(6):
+            sim.step(30.0, -3.0 if k % 2 else 3.0)
+            out.append((sim.wire_positions().copy(), sim.contacts()["normal_force"].copy()))
+        return out
+
+    first = run()
+    assert any(len(f) for _, f in first)  # contact state is part of what must come back
+    sim.restore(snap)
+    second = run()
+    for (xa, fa), (xb, fb) in zip(first, second):
+        np.testing.assert_array_equal(xa, xb)
+        np.testing.assert_array_equal(fa, fb)
+    other = Simulation(WireSpec.straight_sample(0.3), None, [0, 0, 0], [0, 0, 1])
+    with pytest.raises(ValueError, match="snapshot"):
+        other.restore(snap)
+
+
 def test_simulations_step_in_threads(arch_vessel):
     results = {}
 
@@ -138,12 +163,14 @@ def test_a_jammed_push_is_held_instead_of_failing():
     """A recorded scenario (type I arch seed 0, forward-biased random commands from
     default_rng(3)) in which a step fails even at the smallest bisection without
     hold_when_stuck; with it (the default) the same step goes through holding the proximal end
-    (step()["held_substeps"] > 0). If a core change makes the first run pass, refresh the scenario."""
+    (step()["held_substeps"] > 0). Snap damping is off in both runs (it would rescue this step
+    first). If a core change makes the first run pass, refresh the scenario."""
     from endoarch.envs import AorticArchNav
 
     def run(hold):
         env = AorticArchNav(arch_types=["I"], seeds=[0], width_scale=1.0, height_scale=1.0,
-                            max_episode_steps=55, sim_options={"hold_when_stuck": hold})
+                            max_episode_steps=55,
+                            sim_options={"hold_when_stuck": hold, "snap_damping_rate": 0.0})
         env.reset(seed=3)
         rng = np.random.default_rng(3)
         held = 0
@@ -164,3 +191,52 @@ def test_a_jammed_push_is_held_instead_of_failing():
     assert "sim_error" in info and info["steps"] == 51
     info, held = run(True)
     assert "sim_error" not in info and info["steps"] == 55 and held > 0
+
+
+# A recorded scripted-expert episode (type I arch seed 4 at scale 1, env seed 4), run-length
+# encoded as (repeats, translation, rotation): the wire is pushed over the arch, then twisted in
+# place for 13 steps until its loaded J-tip whips round.
+TWIST_SNAP = [[5, 1.0, 0.0], [1, 0.3, -1.0], [1, 1.0, 0.0], [1, 0.3, -1.0], [1, 1.0, 0.0], [1, 0.3, -1.0],
+              [1, 1.0, 0.0], [1, 0.3, -1.0], [1, 1.0, 0.23], [1, 1.0, 0.0], [1, 1.0, 0.04], [1, 1.0, 0.03],
+              [1, 1.0, 0.02], [1, 1.0, 0.0], [1, 1.0, 0.02], [1, 1.0, 0.01], [1, 1.0, -0.04], [1, 1.0, -0.13],
+              [1, 1.0, -0.33], [2, 1.0, 0.0], [3, 0.3, -1.0], [1, 1.0, -0.88], [1, 1.0, -0.45], [1, 1.0, -0.23],
+              [1, 1.0, -0.12], [1, 1.0, 0.07], [1, 1.0, -0.03], [1, 1.0, -0.01], [1, 1.0, -0.02], [1, 1.0, -0.07],
+              [1, 0.6, -0.16], [2, 0.6, -0.11], [1, 0.6, -0.04], [2, 0.6, -0.05], [2, 0.6, -0.09], [13, 0.0, -0.6]]
+
+
+def test_a_snapping_twisted_wire_is_damped_instead_of_failing():
+    """Without snap damping the last twist step fails (Newton finds no equilibrium near the
+    whipping wire, at any bisection, and holding the proximal end does not help since the wire
+    snaps by itself); with it (the default) the step goes through with damped substeps. If a
+    core change makes the first run pass, refresh the scenario."""
+    from endoarch.envs import AorticArchNav
+
+    actions = [np.array(a[1:]) for a in TWIST_SNAP for _ in range(a[0])]
+
+    def run(rate):
+        env = AorticArchNav(arch_types=["I"], seeds=[4], width_scale=1.0, height_scale=1.0, mode="eval",
+                            sim_options={"snap_damping_rate": rate})
+        env.reset(seed=4)
+        damped = 0
+        step = env.unwrapped.sim.step
+
+        def counting(*a, **k):
+            nonlocal damped
+            stats = step(*a, **k)
+            damped += stats["damped_substeps"]
+            return stats
+        env.unwrapped.sim.step = counting
+        for a in actions:
+            _, _, term, trunc, info = env.step(a)
+            if term or trunc:
+                break
+        return info, damped
+
+    info, _ = run(0.0)
+    assert info["steps"] == len(actions) and "Newton did not converge" in info.get("sim_error", "")
+    info, damped = run(1e4)
+    assert "sim_error" not in info and info["steps"] == len(actions) and damped > 0
+
+def test_negative_snap_damping_is_rejected(arch_vessel):
+    with pytest.raises(ValueError, match="snap_damping_rate"):
+        make_sim(arch_vessel, snap_damping_rate=-1.0)

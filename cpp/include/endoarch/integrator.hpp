@@ -73,6 +73,11 @@ class RodSystem {
   // Validates sizes and finiteness (std::invalid_argument).
   void set_state(const RodState& state);
   void reset_to_rest();
+  // Snapshots (look-ahead controllers): the state and the contact state of every collision point
+  // (multipliers, anchors, last results) are everything a step depends on besides the loads and
+  // clamps. restore_state copies bit for bit (set_state renormalises the quaternions).
+  const std::vector<ContactState>& contact_states() const { return contact_; }
+  void restore_state(const RodState& state, const std::vector<ContactState>& contacts);
 
   // Loads, world frame, SI. Dead loads: they do not follow the rod.
   void set_node_force(int node, const Vec3& force);

@@ -38,6 +38,16 @@ struct SimulationOptions {
   // A substep whose Newton solve fails is retried as two half steps, down to 2^-max_bisections of
   // the substep (snap-through of the tip, sudden contact changes); only then the step fails.
   int max_bisections = 4;
+  // Snap damping (pseudo-transient continuation): a substep whose Newton solve still fails at
+  // the smallest bisection is retried with the drag raised to this rate, then 10x and 100x it.
+  // A buckled or twisted wire that snaps has (with its tiny mass) no equilibrium near its start
+  // state, shorter steps do not change that, and Newton cannot cross to the far one; the heavy
+  // drag makes the problem convex near the start, so the wire moves part of the way and the
+  // following substeps go on (the snap takes milliseconds to tens of milliseconds instead of
+  // well under one: slower than it would be, counted in StepStats::damped_substeps). Measured
+  // (bench/sim_robustness.py): as robust as retrying before the bisections, and 8% faster,
+  // since most failures are resolved by a bisection. 0 disables it.
+  double snap_damping_rate = 1e4;  // 1/s
   // A substep that still fails at the smallest bisection (typically a tip jammed against the wall
   // that the commanded push would drive through it) is redone holding the inserted length, then
   // also the rotation; the rest of the control step holds the inserted length. Only if holding
@@ -69,7 +79,16 @@ struct StepStats {
   int stalled_substeps = 0;  // substeps in which the insertion force limit stopped the advance (the
                              // rest of the control step then holds the inserted length)
   int held_substeps = 0;     // substeps redone holding the proximal end (hold_when_stuck)
+  int damped_substeps = 0;   // substeps that converged only with snap damping
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
+};
+
+// Everything a Simulation's next step depends on (see Simulation::snapshot).
+struct SimulationSnapshot {
+  RodState rod;
+  std::vector<ContactState> contacts;
+  double inserted_length = 0.0;
+  double rotation = 0.0;
 };
 
 class Simulation {
@@ -79,6 +98,11 @@ class Simulation {
              const Vec3& insertion_direction, const SimulationOptions& options = SimulationOptions());
 
   void reset(double inserted_length = 0.0, double rotation = 0.0);
+  // The full state (wire, contact multipliers and anchors, insertion); restore() returns to it
+  // exactly: the steps after it repeat bit for bit. For look-ahead controllers that try
+  // commands and go back. restore throws std::invalid_argument for another wire's snapshot.
+  SimulationSnapshot snapshot() const;
+  void restore(const SimulationSnapshot& snapshot);
   // Advance by `duration` seconds with the given (clipped) speeds; throws SimulationError.
   StepStats step(double translation_speed, double rotation_speed, double duration);
 
@@ -100,6 +124,10 @@ class Simulation {
  private:
   void place_outside_nodes(double speed);
   bool advance(double dt, double v, double w, int depth, StepStats& stats, SolveReport& last);
+  // One rod step of the substep from `before` (retry: restore it first) with the insertion advanced by v dt and the
+  // rotation by w dt (the proximal nodes placed accordingly); adds its costs to stats.
+  SolveReport solve_substep(const RodState& before, double length0, double rotation0, double dt, double v,
+                            double w, bool retry, StepStats& stats);
   Pose prescribed_pose(int node) const;
 
   SimulationOptions options_;

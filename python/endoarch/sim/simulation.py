@@ -47,6 +47,11 @@ class Simulation:
     the wall that the push would drive through it) is redone holding the inserted length, then
     the rotation too, and the step goes on (``step()["held_substeps"]`` counts them); False: the
     step fails at once.
+    ``snap_damping_rate`` (1/s): a substep whose Newton solve fails even at the smallest
+    bisection (a buckled or twisted wire that snaps, with no equilibrium near its start) is
+    retried with the drag raised to this rate, then 10x and 100x it, so the snap proceeds over
+    several substeps instead of failing (``step()["damped_substeps"]`` counts them); 0 turns it
+    off. The hold fallback (``hold_when_stuck``) comes after it.
     ``contact_stiffness`` (N/m) is the penalty of the augmented Lagrangian; the multiplier update
     carries the accuracy, so a softer value mostly makes Newton cheaper.
     """
@@ -58,7 +63,7 @@ class Simulation:
                  damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
                  newton_tolerance: float = 1e-7, contact_stiffness: float = 1e4,
                  kinematic_twist: bool = False, max_insertion_force: float = 2.0,
-                 hold_when_stuck: bool = True):
+                 hold_when_stuck: bool = True, snap_damping_rate: float = 1e4):
         for name, value in (("friction", friction), ("max_translation_speed", max_translation_speed),
                             ("max_rotation_speed", max_rotation_speed), ("sdf_spacing", sdf_spacing)):
             if not np.isfinite(value) or value < 0 or (value == 0 and name != "friction"):
@@ -85,11 +90,22 @@ class Simulation:
             shaft_element_length=shaft_element_length * MM, damping_rate=float(damping_rate),
             max_newton_iterations=int(max_newton_iterations), newton_tolerance=float(newton_tolerance),
             normal_stiffness=float(contact_stiffness), kinematic_twist=bool(kinematic_twist),
-            max_insertion_force=float(max_insertion_force), hold_when_stuck=bool(hold_when_stuck))
+            max_insertion_force=float(max_insertion_force), hold_when_stuck=bool(hold_when_stuck),
+            snap_damping_rate=float(snap_damping_rate))
 
     def reset(self, inserted_length: float = 0.0, rotation: float = 0.0) -> None:
         """Back to ``inserted_length`` mm inserted (rest shape) and ``rotation`` rad."""
         self._core.reset(inserted_length * MM, rotation)
+
+    def snapshot(self):
+        """The full state (wire, contact multipliers and anchors, insertion) as an opaque object;
+        :meth:`restore` returns to it exactly, so the steps after it repeat bit for bit (for
+        look-ahead controllers that try commands and go back)."""
+        return self._core.snapshot()
+
+    def restore(self, snapshot) -> None:
+        """Return to a :meth:`snapshot` of this simulation (ValueError for another wire's)."""
+        self._core.restore(snapshot)
 
     def step(self, translation_speed: float, rotation_speed: float, duration: float = CONTROL_PERIOD) -> dict:
         """Advance ``duration`` s at ``translation_speed`` mm/s and ``rotation_speed`` rad/s.
