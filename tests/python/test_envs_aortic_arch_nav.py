@@ -252,6 +252,28 @@ def test_reaching_the_target_terminates_with_the_bonus(cache_dir):
     assert np.linalg.norm(env.sim.tip_position - target) <= 5.0
 
 
+def test_the_tip_at_an_open_vessel_end_truncates(cache_dir):
+    # A straight 70 mm tube (radius 6 mm) with a side branch: pushed straight, the tip reaches
+    # the tube's end (within its radius + 1 mm of the last centerline point) after ~60 mm.
+    from endoarch.anatomy import Branch
+    z = np.linspace(0.0, 70.0, 36)
+    tube = Branch("aorta", np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1), np.full(36, 6.0))
+    side = Branch("lsa", np.array([[0.0, 0.0, 30.0], [8.0, 0.0, 30.0], [16.0, 0.0, 30.0]]), np.full(3, 3.0),
+                  "aorta", 15)
+    arch = AorticArch([tube, side], geometry_id="tube-with-side-branch")
+    env = AorticArchNav(geometry=arch, cache_dir=cache_dir)
+    env.reset(seed=0, options={"target": "lsa"})
+    distances = []
+    for _ in range(30):
+        _, _, term, trunc, info = env.step(np.array([1.0, 0.0]))
+        distances.append(np.linalg.norm(env.sim.tip_position - tube.centerline[-1]))
+        if term or trunc:
+            break
+    assert trunc and not term and info["vessel_end"] == "aorta"
+    assert distances[-1] <= 7.0 and info["inserted_length"] > 10.0
+    assert min(distances[:-1]) > 7.0  # not truncated before the tip got there
+
+
 # --------------------------------------------------------------------------- failures
 
 def test_simulation_error_ends_the_episode_cleanly(cache_dir, monkeypatch):

@@ -29,6 +29,12 @@ MODE_STEPS = {"train": 150, "eval": 450}
 STEP_COST = -0.005
 PATH_FACTOR = -0.001
 SUCCESS_BONUS = 1.0
+# The tip "sits at an open vessel end" when it is within the end's lumen radius plus this margin
+# (mm) of a branch's last centerline point, with more than VESSEL_END_MIN_INSERTED mm inserted
+# (the reference's rule); the episode is then truncated. The lumen mesh closes its ends, so a
+# wire pushed on would only press against an artificial cap.
+VESSEL_END_MARGIN = 1.0
+VESSEL_END_MIN_INSERTED = 10.0
 
 
 # --------------------------------------------------------------------------- geometry cache
@@ -163,8 +169,12 @@ class AorticArchNav(gym.Env):
     distance (mm) from the tip to the target along the centerlines
     (``arch.path_length``). **terminated** when the tip is within ``target_threshold`` mm
     (3-D) of the target; **truncated** after ``max_episode_steps`` (150 in ``mode="train"``,
-    450 in ``"eval"``) or when the simulation fails (``info["sim_error"]`` holds the message;
-    the wire keeps the state of the start of the failed step, and the next reset works).
+    450 in ``"eval"``), when the tip sits at an open vessel end (within the end's radius + 1 mm
+    of a branch's last centerline point with more than 10 mm inserted, as the reference:
+    ``info["vessel_end"]`` names the branch; the mesh caps the ends, so forward motion would
+    only press on an artificial cap), or when the simulation fails (``info["sim_error"]`` holds
+    the message; the wire keeps the state of the start of the failed step, and the next reset
+    works).
 
     **info**: ``success``, ``path_length`` (mm), ``path_ratio`` (now / at reset), ``steps``,
     ``trajectory_length`` (mm, sum of tip displacements), ``average_translation_speed`` (mm/s,
@@ -402,6 +412,10 @@ class AorticArchNav(gym.Env):
             self._frame = TrackingFrame(arch)
             self._renderer = None
         self._key, self.arch, self._vessel = key, arch, vessel
+        names = list(arch.branches)
+        self._vessel_ends = (np.array([arch.branches[n].centerline[-1] for n in names]),
+                             np.array([arch.branches[n].radii[-1] + VESSEL_END_MARGIN for n in names]),
+                             names)
         self._episodes_on_geometry += 1
 
         self.target_branch, self.target = self._pick_target(arch, options.get("target"))
@@ -473,14 +487,27 @@ class AorticArchNav(gym.Env):
         if self._success:
             reward += SUCCESS_BONUS
         terminated = self._success
-        truncated = (not terminated) and (error is not None or self._steps >= self.max_episode_steps)
+        at_end = None if (terminated or error is not None) else self._vessel_end()
+        truncated = (not terminated) and (error is not None or at_end is not None
+                                          or self._steps >= self.max_episode_steps)
         self._needs_reset = terminated or truncated
         info = self._info()
         if error is not None:
             info["sim_error"] = error
+        if at_end is not None:
+            info["vessel_end"] = at_end
         if self.render_mode == "human":
             self.render()
         return self._observation(), float(reward), terminated, truncated, info
+
+    def _vessel_end(self) -> str | None:
+        """The branch whose open end the tip sits at, or None (see the class docstring)."""
+        if self.sim.inserted_length <= VESSEL_END_MIN_INSERTED:
+            return None
+        ends, reach, names = self._vessel_ends
+        d = np.linalg.norm(ends - self.sim.tip_position, axis=1)
+        k = int(np.argmin(d - reach))
+        return names[k] if d[k] <= reach[k] else None
 
     # ------------------------------------------------------------------ observation / info
     def _observation(self) -> np.ndarray:
