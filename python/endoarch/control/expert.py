@@ -95,6 +95,7 @@ class ExpertController:
         self._prev_tip = None
         self._prev_ins = None
         self._recoveries = 0
+        self._turning = False
         self._arch = None
         self._target = None
         self.log: list[dict] = []
@@ -183,8 +184,8 @@ class ExpertController:
 
         if L < self._best - 1.0:
             self._best, self._since_best = L, 0
-        else:
-            self._since_best += 1
+        elif not self._turning:
+            self._since_best += 1  # turning the tip in place towards the aim is not being stuck
         jam = self._last_trans > 0.05 and pushed > 0.8 and moved < self.jam_ratio * pushed
 
         # twist towards the aim (P control; keeps its sense near +-180 deg)
@@ -225,6 +226,7 @@ class ExpertController:
                                  s_aim=round(s_aim), dpar=round(dpar, 1), jam=jam, F=round(F, 2),
                                  rec=self._recoveries))
         self._last_rot, self._last_trans = rot, trans
+        self._turning = self._mode == "go" and not aligned
         return np.clip(np.array([trans, rot]), -1.0, 1.0)
 
 
