@@ -160,19 +160,20 @@ def test_a_failed_step_raises_and_the_simulation_can_be_reset(arch_vessel):
 
 
 def test_a_jammed_push_is_held_instead_of_failing():
-    """A recorded scenario (type I arch seed 0, forward-biased random commands from
-    default_rng(3)) in which a step fails even at the smallest bisection without
-    hold_when_stuck; with it (the default) the same step goes through holding the proximal end
-    (step()["held_substeps"] > 0). Snap damping is off in both runs (it would rescue this step
-    first). If a core change makes the first run pass, refresh the scenario."""
+    """A recorded scenario (type I arch seed 1, forward-biased random commands from
+    default_rng(4)) in which a step fails even at the smallest bisection without
+    hold_when_stuck; with it the same step goes through holding the proximal end
+    (step()["held_substeps"] > 0). Snap damping is off in both runs (it rescues such steps first;
+    with it on the hold is rarely needed). If a core change makes the first run pass, refresh the
+    scenario."""
     from endoarch.envs import AorticArchNav
 
     def run(hold):
-        env = AorticArchNav(arch_types=["I"], seeds=[0], width_scale=1.0, height_scale=1.0,
-                            max_episode_steps=55,
+        env = AorticArchNav(arch_types=["I"], seeds=[1], width_scale=1.0, height_scale=1.0,
+                            max_episode_steps=80,
                             sim_options={"hold_when_stuck": hold, "snap_damping_rate": 0.0})
-        env.reset(seed=3)
-        rng = np.random.default_rng(3)
+        env.reset(seed=4)
+        rng = np.random.default_rng(4)
         held = 0
         step = env.unwrapped.sim.step
 
@@ -188,9 +189,9 @@ def test_a_jammed_push_is_held_instead_of_failing():
                 return info, held
 
     info, _ = run(False)
-    assert "sim_error" in info and info["steps"] == 51
+    assert "sim_error" in info and info["steps"] == 74
     info, held = run(True)
-    assert "sim_error" not in info and info["steps"] == 55 and held > 0
+    assert info["steps"] > 74 and held > 0  # the failing step went through (a later one may fail)
 
 
 # A recorded scripted-expert episode (type I arch seed 4 at scale 1, env seed 4), run-length

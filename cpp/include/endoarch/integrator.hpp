@@ -157,8 +157,9 @@ class RodSystem {
   // Sample the wall at the current collision points (start of a substep / contact round).
   // Returns the number of points outside the lumen beyond the distance field's reach.
   int linearise_contacts();
-  // Points the substep's wall linearisation got wrong (see integrator.cpp).
-  int missed_contacts(double penetration_tolerance) const;
+  // Re-linearise the points the substep's wall linearisation got wrong (see integrator.cpp);
+  // returns their number (escaped: how many of them are outside the mesh beyond the field's reach).
+  int relinearise_missed(double penetration_tolerance, int& escaped);
   // Re-sample the wall for points that moved far since their last sample (see integrator.cpp);
   // returns how many linearisations changed.
   int follow_contacts();
