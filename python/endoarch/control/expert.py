@@ -4,30 +4,56 @@ The expert sees what a policy does not: the arch's centerlines (``env.unwrapped.
 3-D target (``env.unwrapped.target``) and the simulated wire in 3-D (``env.unwrapped.sim``:
 node positions tip first, inserted length, rotation, insertion force). Each control step it
 
-1. takes the centerline path from the tip to the target (``arch.graph.path``) and an *aim
-   point* on it: ``lookahead`` mm ahead, but never more than ``into`` mm past the next junction
-   where the path turns into a branch (so the J-tip turns towards that branch as the tip nears
-   its ostium, and points along the vessel, towards the inner side of the arch, before that);
-2. measures the J-tip's bend direction: the vector from the wire point ``bend_back`` mm behind
+1. locates the tip: inside the aorta's lumen on the aorta's own centerline (``aorta_ref``; the
+   plain nearest-centerline projection falls onto a branch whose ostium the tip passes, and the
+   path then runs up that branch and back down, which left the tip dithering at the lsa ostium
+   on the way to the lcca / bct), elsewhere by the plain projection (``arch.graph.project``);
+2. takes the centerline path from there to the target (``arch.graph.path``) and an *aim point*
+   on it: ``lookahead`` mm ahead, but never more than ``into`` mm past the next ostium where the
+   path turns into a branch (``into_ostium``: measured from where the branch's centerline leaves
+   its parent's lumen, not from the junction on the parent's centerline, which lies 10-20 mm
+   inside the aorta), so the J-tip turns towards that branch as the tip nears its ostium and
+   points along the vessel before that;
+3. measures the J-tip's bend direction: the vector from the wire point ``bend_back`` mm behind
    the tip to the tip, projected onto the plane normal to the shaft tangent (the wire between
    ``shaft_back`` and ``bend_back`` mm behind the tip);
-3. twists (rotation command) by the signed angle between the bend and the aim direction (the
+4. twists (rotation command) by the signed angle between the bend and the aim direction (the
    vector from the bend base to the aim point, projected onto the same plane) about the shaft
    tangent. Measured: a positive rotation command turns the bend right-handedly about the shaft
    tangent (pointing towards the tip), about 0.8-1x the commanded angle with a lag of ~25 deg
-   of wind-up in the arch, 1:1 in the straight descending aorta;
-4. advances when the bend is aligned (full speed in the descending aorta, slower near the
-   junctions and in branches), holds the push when the insertion force exceeds ``f_soft``;
-5. recovers by retracting a few steps when the tip jams (the proximal end advances but the tip
-   does not move), when the path length has not decreased for ``stuck_steps`` steps, or when the
-   tip has left the aorta into a branch off the path; each recovery offsets the aimed bend by
-   the next of ``biases`` (deg), so that repeated tries come in at different angles.
+   of wind-up in the arch, 1:1 in the straight descending aorta. Twisting in place is given up
+   after ``max_turn_steps`` steps (it advances anyway: in-place twist in the arch winds up
+   without turning the bend, and could alternate +-rotation for the rest of the episode);
+5. advances when the bend is aligned (full speed in the descending aorta, slower near the
+   junctions and in branches); ``f_soft`` (N, default off) holds the push above that insertion
+   force (the simulator itself holds the push above its ``max_insertion_force``, 2 N);
+6. recovers by retracting a few steps when the tip jams (the proximal end advances but the tip
+   moves less than ``jam_ratio`` of it for ``jam_steps`` consecutive steps: one slow step, as
+   when the tip brushes the lsa ostium rim, is not a jam), when the path length has not
+   decreased for ``stuck_steps`` steps, or when the tip has left the aorta into a branch off the
+   path; each recovery offsets the aimed bend by the next of ``biases`` (deg), so that repeated
+   tries come in at different angles.
 
-Limits (measured with the simulator of this repository, type I arches at scale 1): pushing the
-wire over the top of the arch needs about 1-1.5 N of insertion force, and the simulation step
-fails (the env truncates with ``info["sim_error"]``) often when a loaded wire is twisted in the
-arch or its tip is jammed against an ostium rim; this, not the steering, limits the expert's
-success on targets beyond the first supra-aortic branch (see the session report).
+Measured (simulator of this repository, default sim options, type I arches at scale 1, env seed
+= arch seed, 200 steps): arch seeds 0-19: 4/20 reached (all lsa; 55, 53, 62 and 200 steps:
+three within the eval sets' 143-step budget), the previous version 3/20 (57/54/67 steps); arch
+seeds 20-39: 4/20 (lsa 2/3, lcca 2/5, rcca 0/6, rsa 0/3, bct 0/3; 50-110 steps) against 2/20
+before: items 1, 2 and 6 take the wire past the lsa ostium to shallow lcca targets, where the
+previous version kept retracting at the lsa ostium. Far from the majority of targets the issue
+asks for.
+
+What limits it: the shaft is a stiff 0.89 mm, 80 GPa rod behind only a 15 mm soft tip; once
+the tip is about 25-35 mm into a branch the shaft itself must bend round the ostium, and the
+push at the insertion point rises to the 2 N cap with the tip at rest. From such a state (lsa,
+arch seed 3, tip 33 mm past the junction, 15 mm short of the target) no command sequence tried
+(full push, slow push, push while spinning either way, oscillating twist, retract-and-push) got
+the tip more than 0.6 mm further and lower friction (0.02) did not help, while with
+``max_insertion_force`` 8 N the expert reached that target (94 steps); over arch seeds 0-19
+and 20-39, though, the 8 N cap gave the same 4/20 and 4/20. Targets are drawn uniformly along
+the branches: those reached lie at most 39 mm past their branch's junction (one lsa at 64 mm),
+and in seeds 0-19 only 4 of 20 targets lie within 40 mm. Targets beyond the bct (rsa, rcca,
+65-115 mm deep) were never reached; entering the bct (a U-turn from the arch into a branch
+leaving upwards from the ascending aorta) also failed.
 """
 
 from __future__ import annotations
@@ -60,13 +86,15 @@ class ExpertController:
     The controller also notices a new episode by itself (a new arch or target).
     """
 
-    def __init__(self, env=None, *, lookahead: float = 40.0, into: float = 10.0,
+    def __init__(self, env=None, *, lookahead: float = 40.0, into: float = 3.0,
                  bend_back: float = 10.0, shaft_back: float = 20.0, gain: float = 0.8,
                  align_deg: float = 30.0, speed: float = 1.0, arch_speed: float = 0.6,
-                 branch_speed: float = 0.4, arch_rot: float = 0.6, f_soft: float = 1.5,
+                 branch_speed: float = 0.4, arch_rot: float = 0.6, f_soft: float = np.inf,
                  f_twist: float = np.inf, twist_while_pushing: bool = True, turn_speed: float = 0.0,
                  stuck_steps: int = 10, retract_steps: int = 3, retract_speed: float = 0.5,
-                 jam_ratio: float = 0.3, perp_min: float = 0.2, arch_mm: float = 45.0,
+                 jam_ratio: float = 0.3, jam_steps: int = 3, max_turn_steps: int = 8,
+                 aorta_ref: bool = True, into_ostium: bool = True, branch_look: float | None = None,
+                 perp_min: float = 0.2, arch_mm: float = 45.0,
                  biases=(0, 50, -50, 100, -100, 150), debug: bool = False):
         self.env = env
         self.lookahead, self.into = float(lookahead), float(into)
@@ -78,6 +106,9 @@ class ExpertController:
         self.stuck_steps, self.retract_steps = int(stuck_steps), int(retract_steps)
         self.retract_speed, self.jam_ratio = float(retract_speed), float(jam_ratio)
         self.perp_min, self.arch_mm = float(perp_min), float(arch_mm)
+        self.jam_steps, self.max_turn_steps = int(jam_steps), int(max_turn_steps)
+        self.aorta_ref, self.into_ostium = bool(aorta_ref), bool(into_ostium)
+        self.branch_look = self.lookahead if branch_look is None else float(branch_look)
         self.biases = tuple(float(b) for b in biases) or (0.0,)
         self.debug = bool(debug)
         self.reset(env)
@@ -96,6 +127,8 @@ class ExpertController:
         self._prev_ins = None
         self._recoveries = 0
         self._turning = False
+        self._turn_count = 0
+        self._slow = 0
         self._arch = None
         self._target = None
         self.log: list[dict] = []
@@ -119,16 +152,37 @@ class ExpertController:
         self._path_branches = set(chain)
         self._path_junctions = [arch.branches[n].centerline[0] for n in chain
                                 if arch.branches[n].parent is not None]
+        # per junction: arc length along the branch from the junction (on the parent's
+        # centerline) to where the branch's centerline leaves the parent's lumen (its ostium)
+        self._ostium = []
+        for n in chain:
+            b = arch.branches[n]
+            if b.parent is None:
+                continue
+            out = ~arch.inside_lumen(b.centerline, b.parent)
+            k = int(np.argmax(out)) if out.any() else len(b.centerline) - 1
+            self._ostium.append(float(_cumlen(b.centerline)[k]))
+        self._aorta_cl = np.asarray(arch.branches[arch.root].centerline, dtype=float)
         self._all_junctions = np.array([b.centerline[0] for b in arch.branches.values()
                                         if b.parent is not None] or [[np.inf] * 3])
 
-    def _aim_point(self, path: np.ndarray, cum: np.ndarray) -> tuple[np.ndarray, float]:
-        s_aim = self.lookahead
-        for j in self._path_junctions:
+    def _aorta_point(self, p: np.ndarray) -> np.ndarray:
+        """The closest point to ``p`` on the aorta's centerline polyline."""
+        a, b = self._aorta_cl[:-1], self._aorta_cl[1:]
+        ab = b - a
+        ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / ab2, 0.0, 1.0)
+        q = a + t[:, None] * ab
+        return q[int(np.argmin(np.linalg.norm(q - p, axis=1)))]
+
+    def _aim_point(self, path: np.ndarray, cum: np.ndarray,
+                   look: float | None = None) -> tuple[np.ndarray, float]:
+        s_aim = self.lookahead if look is None else look
+        for j, s_ost in zip(self._path_junctions, self._ostium):
             d = np.linalg.norm(path - j, axis=1)
             k = int(np.argmin(d))
             if d[k] < 1e-6 and k > 0:  # the path passes through this junction ahead of the tip
-                s_aim = min(s_aim, cum[k] + self.into)
+                s_aim = min(s_aim, cum[k] + self.into + (s_ost if self.into_ostium else 0.0))
         return _at_arc(path, s_aim, cum), s_aim
 
     # ------------------------------------------------------------------ control
@@ -162,9 +216,14 @@ class ExpertController:
         t = _unit(pb - _at_arc(w, self.shaft_back, cw))
         b = tip - pb
         b = b - np.dot(b, t) * t
-        path = arch.graph.path(tip, e.target)
+        in_aorta = bool(arch.inside_lumen(tip[None], arch.root)[0])
+        # inside the aorta's lumen the tip is located on the aorta's centerline (the plain
+        # projection can fall onto a branch whose ostium the tip passes, and the path then
+        # runs up that branch and back)
+        ref = self._aorta_point(tip) if (in_aorta and self.aorta_ref) else tip
+        path = arch.graph.path(ref, e.target)
         cum = _cumlen(path)
-        q, s_aim = self._aim_point(path, cum)
+        q, s_aim = self._aim_point(path, cum, None if in_aorta else self.branch_look)
         d = q - pb
         dpar = float(np.dot(d, t))
         dp = d - dpar * t
@@ -173,10 +232,9 @@ class ExpertController:
         phi = float(np.angle(np.exp(1j * (phi - bias))))
 
         # where the tip is
-        L = arch.path_length(tip, e.target)
-        seg, _ = arch.graph.project(tip)
+        L = arch.path_length(ref, e.target)
+        seg, _ = arch.graph.project(ref)
         branch = self._seg_branch[seg]
-        in_aorta = bool(arch.inside_lumen(tip[None], arch.root)[0])
         in_branch = branch != arch.root and not in_aorta
         wrong = branch not in self._path_branches and not in_aorta
         F = float(e.sim.insertion_force)
@@ -186,7 +244,9 @@ class ExpertController:
             self._best, self._since_best = L, 0
         elif not self._turning:
             self._since_best += 1  # turning the tip in place towards the aim is not being stuck
-        jam = self._last_trans > 0.05 and pushed > 0.8 and moved < self.jam_ratio * pushed
+        slow = self._last_trans > 0.05 and pushed > 0.8 and moved < self.jam_ratio * pushed
+        self._slow = self._slow + 1 if slow else 0
+        jam = self._slow >= self.jam_steps
 
         # twist towards the aim (P control; keeps its sense near +-180 deg)
         max_rot = self.arch_rot if (near or in_branch) else 1.0
@@ -197,6 +257,9 @@ class ExpertController:
         else:
             rot = float(np.clip(self.gain * phi / 0.42, -max_rot, max_rot))  # 0.42 rad per full step
         aligned = abs(phi) < self.align or rot == 0.0
+        self._turn_count = 0 if aligned else self._turn_count + 1
+        if self._turn_count > self.max_turn_steps:
+            aligned = True  # twisting in place has not brought the bend round: go on anyway
 
         if self._mode == "retract":
             self._count -= 1
@@ -206,6 +269,7 @@ class ExpertController:
                 self._best, self._since_best = L, 0
         elif wrong or jam or self._since_best > self.stuck_steps:
             self._mode = "retract"
+            self._slow = 0
             self._recoveries += 1
             self._count = self.retract_steps + 2 * (self._recoveries % 3)
             trans = -self.retract_speed
