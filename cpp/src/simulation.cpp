@@ -170,19 +170,12 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
       const double w_h = hold == 0 ? w : 0.0;
       if (hold == 0 && v_k == 0.0) continue;  // already holding the insertion: go on to the twist
       if (hold == 1 && w == 0.0) break;
-      inserted_length_ = length_k;
-      rotation_ = rotation_k;
-      place_outside_nodes(0.0);
-      rod_.set_state(substep_backup_[0]);  // the state at the start of this substep
+      rewind(substep_backup_[0], length_k, rotation_k);  // the state at the start of this substep
       ++stats.held_substeps;
       ok = advance(dt, 0.0, w_h, 0, stats, last);
     }
     if (!ok) {
-      // Back to the start of the control step.
-      inserted_length_ = length0;
-      rotation_ = rotation0;
-      place_outside_nodes(0.0);
-      rod_.set_state(control_backup_);
+      rewind(control_backup_, length0, rotation0);  // back to the start of the control step
       std::ostringstream os;
       os << "simulation step failed in substep " << k + 1 << " of " << options_.substeps << " (after "
          << options_.max_bisections << " bisections): " << last.message();
@@ -193,14 +186,16 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
   return stats;
 }
 
+void Simulation::rewind(const RodState& state, double inserted_length, double rotation) {
+  inserted_length_ = inserted_length;
+  rotation_ = rotation;
+  place_outside_nodes(0.0);
+  rod_.set_state(state);
+}
+
 SolveReport Simulation::solve_substep(const RodState& before, double length0, double rotation0, double dt,
                                       double v, double w, bool retry, StepStats& stats) {
-  if (retry) {  // back to the start of the substep (rod_.step restored the rod, not the insertion)
-    inserted_length_ = length0;
-    rotation_ = rotation0;
-    place_outside_nodes(0.0);
-    rod_.set_state(before);
-  }
+  if (retry) rewind(before, length0, rotation0);  // rod_.step restored the rod, not the insertion
   inserted_length_ = std::clamp(length0 + v * dt, 0.0, total_length());
   rotation_ = rotation0 + w * dt;
   place_outside_nodes((inserted_length_ - length0) / dt);
@@ -234,20 +229,13 @@ bool Simulation::advance(double dt, double v, double w, int depth, StepStats& st
     if (options_.max_insertion_force > 0.0 && v > 0.0 && inserted_length_ > length0 &&
         insertion_force() > options_.max_insertion_force) {
       // Too hard a push: redo this substep holding the inserted length.
-      inserted_length_ = length0;
-      rotation_ = rotation0;
-      place_outside_nodes(0.0);
-      rod_.set_state(before);
+      rewind(before, length0, rotation0);
       ++stats.stalled_substeps;
       return advance(dt, 0.0, w, depth, stats, last);
     }
     return true;
   }
-  // rod_.step restored its state; undo the insertion increment.
-  inserted_length_ = length0;
-  rotation_ = rotation0;
-  place_outside_nodes(0.0);
-  rod_.set_state(before);
+  rewind(before, length0, rotation0);  // rod_.step restored the rod; undo the insertion increment
   if (depth >= options_.max_bisections) return false;
   // Two half steps.
   ++stats.bisections;

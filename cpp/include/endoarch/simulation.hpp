@@ -124,6 +124,8 @@ class Simulation {
  private:
   void place_outside_nodes(double speed);
   bool advance(double dt, double v, double w, int depth, StepStats& stats, SolveReport& last);
+  // Back to a saved rod state with its inserted length and rotation (the proximal nodes placed).
+  void rewind(const RodState& state, double inserted_length, double rotation);
   // One rod step of the substep from `before` (retry: restore it first) with the insertion advanced by v dt and the
   // rotation by w dt (the proximal nodes placed accordingly); adds its costs to stats.
   SolveReport solve_substep(const RodState& before, double length0, double rotation0, double dt, double v,
