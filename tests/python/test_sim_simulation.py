@@ -159,6 +159,20 @@ def test_a_failed_step_raises_and_the_simulation_can_be_reset(arch_vessel):
     del sim
 
 
+class StatSum:
+    """Sums one entry of the statistics the env's simulation steps return (wraps sim.step)."""
+
+    def __init__(self, env, key):
+        self.total = 0
+        step = env.unwrapped.sim.step
+
+        def counting(*args, **kwargs):
+            stats = step(*args, **kwargs)
+            self.total += stats[key]
+            return stats
+        env.unwrapped.sim.step = counting
+
+
 def test_a_jammed_push_is_held_instead_of_failing():
     """A recorded scenario (type I arch seed 1, forward-biased random commands from
     default_rng(4)) in which a step fails even at the smallest bisection without
@@ -174,19 +188,11 @@ def test_a_jammed_push_is_held_instead_of_failing():
                             sim_options={"hold_when_stuck": hold, "snap_damping_rate": 0.0})
         env.reset(seed=4)
         rng = np.random.default_rng(4)
-        held = 0
-        step = env.unwrapped.sim.step
-
-        def counting(*a, **k):
-            nonlocal held
-            stats = step(*a, **k)
-            held += stats["held_substeps"]
-            return stats
-        env.unwrapped.sim.step = counting
+        held = StatSum(env, "held_substeps")
         while True:
             _, _, term, trunc, info = env.step(np.array([rng.uniform(0.3, 1.0), rng.uniform(-1, 1)]))
             if term or trunc:
-                return info, held
+                return info, held.total
 
     info, _ = run(False)
     assert "sim_error" in info and info["steps"] == 74
@@ -218,20 +224,12 @@ def test_a_snapping_twisted_wire_is_damped_instead_of_failing():
         env = AorticArchNav(arch_types=["I"], seeds=[4], width_scale=1.0, height_scale=1.0, mode="eval",
                             sim_options={"snap_damping_rate": rate})
         env.reset(seed=4)
-        damped = 0
-        step = env.unwrapped.sim.step
-
-        def counting(*a, **k):
-            nonlocal damped
-            stats = step(*a, **k)
-            damped += stats["damped_substeps"]
-            return stats
-        env.unwrapped.sim.step = counting
+        damped = StatSum(env, "damped_substeps")
         for a in actions:
             _, _, term, trunc, info = env.step(a)
             if term or trunc:
                 break
-        return info, damped
+        return info, damped.total
 
     info, _ = run(0.0)
     assert info["steps"] == len(actions) and "Newton did not converge" in info.get("sim_error", "")
