@@ -215,8 +215,11 @@ bool Simulation::advance(double dt, double v, double w, int depth, StepStats& st
   before = rod_.state();
   last = solve_substep(before, length0, rotation0, dt, v, w, false, stats);
   // Snap damping (see SimulationOptions): heavier drag once even the smallest bisection failed
-  // (a shorter step does not help a snap: the wire's inertia is negligible at any step used here).
-  if (!last.ok() && depth == options_.max_bisections && options_.snap_damping_rate > 0.0) {
+  // (a shorter step does not help a snap: the wire's inertia is negligible at any step used here),
+  // or at once when an earlier substep of this control step needed it (the snap is still going on:
+  // the bisections would only fail again, at a full solve each).
+  const bool snapping = depth == options_.max_bisections || stats.damped_substeps > 0;
+  if (!last.ok() && snapping && options_.snap_damping_rate > 0.0) {
     const double base_rate = rod_.damping_rate;
     for (int k = 0; k < 3 && !last.ok(); ++k) {
       rod_.damping_rate = options_.snap_damping_rate * std::pow(10.0, k);

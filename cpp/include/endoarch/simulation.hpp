@@ -44,9 +44,10 @@ struct SimulationOptions {
   // state, shorter steps do not change that, and Newton cannot cross to the far one; the heavy
   // drag makes the problem convex near the start, so the wire moves part of the way and the
   // following substeps go on (the snap takes milliseconds to tens of milliseconds instead of
-  // well under one: slower than it would be, counted in StepStats::damped_substeps). Measured
-  // (bench/sim_robustness.py): as robust as retrying before the bisections, and 8% faster,
-  // since most failures are resolved by a bisection. 0 disables it.
+  // well under one: slower than it would be, counted in StepStats::damped_substeps). Once a
+  // substep needed it, later failing substeps of the same control step go to it directly.
+  // Measured (bench/sim_robustness.py): as robust as retrying before the bisections, and 8%
+  // faster, since most failures are resolved by a bisection. 0 disables it.
   double snap_damping_rate = 1e4;  // 1/s
   // A substep that still fails at the smallest bisection (typically a tip jammed against the wall
   // that the commanded push would drive through it) is redone holding the inserted length, then
