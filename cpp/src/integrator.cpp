@@ -219,6 +219,18 @@ Vec3 RodSystem::collision_point_position(int k) const {
   return (1.0 - c.t) * state_.position[c.element] + c.t * state_.position[c.element + 1];
 }
 
+namespace {
+// The wall sample w taken at p as a point's linearisation. lin_point is kept even without a wall
+// within reach: it is also the reference of follow_contacts' motion test.
+void set_linearisation(ContactState& st, const Vec3& p, const WallSample& w) {
+  st.lin_point = p;
+  st.lin_valid = w.valid;
+  if (!w.valid) return;
+  st.lin_normal = w.normal;
+  st.lin_distance = w.distance;
+}
+}  // namespace
+
 int RodSystem::linearise_contacts() {
   int escaped = 0;
   for (size_t k = 0; k < points_.size(); ++k) {
@@ -227,15 +239,8 @@ int RodSystem::linearise_contacts() {
     if (!point_in_contact_range(k)) continue;
     const Vec3 p = collision_point_position(static_cast<int>(k));
     const WallSample w = wall_->sample(p);
-    st.lin_point = p;  // also the reference of follow_contacts' motion test
-    if (!w.valid) {
-      if (w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band
-      continue;                         // far inside the lumen: no wall within reach
-    }
-    st.lin_point = p;
-    st.lin_normal = w.normal;
-    st.lin_distance = w.distance;
-    st.lin_valid = true;
+    set_linearisation(st, p, w);
+    if (!w.valid && w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band
   }
   return escaped;
 }
@@ -253,16 +258,9 @@ int RodSystem::follow_contacts() {
     const Vec3 p = collision_point_position(static_cast<int>(k));
     if ((p - st.lin_point).squaredNorm() < kFollowDistance * kFollowDistance) continue;
     const WallSample w = wall_->sample(p);
-    st.lin_point = p;
-    if (!w.valid) {  // far inside (no wall within reach) or escaped (caught by the final check)
-      changed += st.lin_valid ? 1 : 0;
-      st.lin_valid = false;
-      continue;
-    }
-    st.lin_normal = w.normal;
-    st.lin_distance = w.distance;
-    st.lin_valid = true;
-    ++changed;
+    // invalid: far inside (no wall within reach) or escaped (caught by the final check)
+    changed += (w.valid || st.lin_valid) ? 1 : 0;
+    set_linearisation(st, p, w);
   }
   return changed;
 }
@@ -285,15 +283,8 @@ int RodSystem::relinearise_missed(double penetration_tolerance, int& escaped) {
           (st.lin_valid && w.valid && gap < -penetration_tolerance)))
       continue;
     ++missed;
-    st.lin_point = p;
-    if (out) {
-      ++escaped;
-      st.lin_valid = false;
-      continue;
-    }
-    st.lin_normal = w.normal;
-    st.lin_distance = w.distance;
-    st.lin_valid = true;
+    escaped += out ? 1 : 0;
+    set_linearisation(st, p, w);
   }
   return missed;
 }
