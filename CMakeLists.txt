@@ -37,7 +37,9 @@ target_include_directories(endoarch_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/
 target_include_directories(endoarch_core SYSTEM PUBLIC ${CHOLMOD_INCLUDE_DIR})
 target_link_libraries(endoarch_core PUBLIC Eigen3::Eigen fcl ${CHOLMOD_LIBRARY} ${SUITESPARSE_CONFIG_LIBRARY})
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(endoarch_core PRIVATE -Wall -Wextra -Wno-unused-parameter)
+  # no contraction into FMA (which -march flags or the AVX-512 kernels would allow): the SIMD and
+  # scalar kernels then round alike, bit for bit, on every machine
+  target_compile_options(endoarch_core PRIVATE -Wall -Wextra -Wno-unused-parameter -ffp-contract=off)
   if(ENDOARCH_NATIVE)
     target_compile_options(endoarch_core PUBLIC -march=native)
   endif()
@@ -67,5 +69,11 @@ if(ENDOARCH_BUILD_TESTS)
     add_executable(${name} ${src})
     target_link_libraries(${name} PRIVATE endoarch_core GTest::gtest GTest::gtest_main)
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  endforeach()
+  # the SIMD kernels' other builds, which an AVX-512 machine would otherwise skip: AVX and the
+  # x86-64 baseline (SSE2)
+  foreach(isa AVX512 AVX)
+    add_test(NAME SimdKernels.WithoutIsa${isa} COMMAND test_element --gtest_filter=Element.Batch*)
+    set_tests_properties(SimdKernels.WithoutIsa${isa} PROPERTIES ENVIRONMENT ENDOARCH_NO_${isa}=1)
   endforeach()
 endif()

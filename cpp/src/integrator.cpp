@@ -187,6 +187,17 @@ ElementParams RodSystem::element(int e) const {
   return p;
 }
 
+void RodSystem::batch_params(int e, int count, ElementParams* twisted, const ElementParams** params) const {
+  for (int j = 0; j < count; ++j) {
+    if (rest_twist_ != 0.0) {
+      twisted[j] = element(e + j);
+      params[j] = &twisted[j];
+    } else {
+      params[j] = &model_.elements[e + j];
+    }
+  }
+}
+
 void RodSystem::set_node_pose(int node, const Pose& pose, const Vec3& velocity) {
   check_node(node);
   state_.position[node] = pose.position;
@@ -405,7 +416,7 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
   for (int i = b0; i < n; ++i) gradient_[i].setZero();
   Vec12 ge;
   Mat12 he;
-  for (int e = b0; e < n - 1; ++e) {
+  auto one_element = [&](int e) {
     element_energy_gradient_hessian(element(e), state_.position[e], state_.orientation[e],
                                     state_.position[e + 1], state_.orientation[e + 1], ge,
                                     with_hessian ? &he : nullptr, &chord_[e]);
@@ -416,7 +427,21 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
       hessian_.diag[e + 1 - b0] += he.bottomRightCorner<6, 6>();
       hessian_.lower[e + 1 - b0] += he.bottomLeftCorner<6, 6>();
     }
+  };
+  // Four elements at a time through the SIMD kernel (same results bit for bit), the rest and any
+  // batch with a large relative rotation one by one.
+  int e = b0;
+  const int batch = element_batch_size();
+  ElementParams twisted[kMaxElementBatch];
+  const ElementParams* params[kMaxElementBatch];
+  for (; e + batch <= n - 1; e += batch) {
+    batch_params(e, batch, twisted, params);
+    if (!element_accumulate_batch(params, &state_.position[e], &state_.orientation[e], &gradient_[e],
+                                  with_hessian ? &hessian_.diag[e - b0] : nullptr,
+                                  &hessian_.lower[e + 1 - b0], &chord_[e]))
+      for (int j = 0; j < batch; ++j) one_element(e + j);
   }
+  for (; e < n - 1; ++e) one_element(e);
   if (wall_) {
     Vec3 g;
     Mat3 h;
@@ -546,7 +571,23 @@ double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x
   const int n = model_.num_nodes;
   double phi = 0.0;
   ElementStrain st;
-  for (int e = first_; e < n - 1; ++e) {
+  int e = first_;
+  const int batch = element_batch_size();
+  ElementParams twisted[kMaxElementBatch];
+  const ElementParams* params[kMaxElementBatch];
+  double energy[kMaxElementBatch];
+  for (; e + batch <= n - 1; e += batch) {
+    batch_params(e, batch, twisted, params);
+    if (element_energy_batch(params, &x[e], &q[e], energy)) {
+      for (int j = 0; j < batch; ++j) phi += energy[j];
+      continue;
+    }
+    for (int j = 0; j < batch; ++j) {
+      element_strain(*params[j], x[e + j], q[e + j], x[e + j + 1], q[e + j + 1], st);
+      phi += st.energy;
+    }
+  }
+  for (; e < n - 1; ++e) {
     element_strain(element(e), x[e], q[e], x[e + 1], q[e + 1], st);
     phi += st.energy;
   }

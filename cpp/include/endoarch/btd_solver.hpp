@@ -21,13 +21,17 @@ struct BlockTridiagonal {
   void multiply(const std::vector<Vec6>& x, std::vector<Vec6>& y) const;
 };
 
-// A = L D L^T with unit block-lower-bidiagonal L and block-diagonal D:
-//   D_0 = A_00,  W_i = D_{i-1}^{-1} A_{i-1,i},  D_i = A_ii - A_{i,i-1} W_i.
-// Each D_i is inverted explicitly (by 3x3 blocks, see spd_inverse; the 6x6 products then
-// vectorise well); factor() returns false (and leaves the failing block index in failed_block()) when some
-// D_i is not positive definite, which is how the Newton solver detects an indefinite Hessian and
-// regularises it.
-// The Schur complements D_i are symmetric, so factor() forms only their upper triangles.
+// Block L D L^T eliminated from both ends at once ("twisted"), meeting at block m = n / 2.
+// With L_k = A_{k,k-1}:
+//   from the top, k < m:     D_0 = A_00,  W_k = D_{k-1}^{-1} L_k^T,  D_k = A_kk - L_k W_k
+//   from the bottom, k > m:  E_{n-1} = A_{n-1,n-1},  U_k = E_k^{-1} L_k,  E_k = A_kk - L_{k+1}^T U_{k+1}
+//   the meeting block:       M = A_mm - L_m W_m - L_{m+1}^T U_{m+1}
+// The two chains are independent, so the CPU overlaps them (each is a serial sequence of 6x6
+// steps), and the two pivot inversions of a step run as the two lanes of one SIMD computation.
+// Each pivot block is inverted explicitly (by 3x3 blocks, see spd_inverse; the 6x6 products then
+// vectorise well); factor() returns false (and leaves the failing block index in
+// failed_block()) when some pivot is not positive definite -- A is positive definite iff all
+// are -- which is how the Newton solver detects an indefinite Hessian and regularises it.
 // Inverse of a symmetric positive definite 6x6 matrix (by 3x3-block L D L^T pivots); false if not
 // positive definite. Only the upper triangle of `a` is read; the full inverse is written (`a`
 // and `inverse` may be the same object).
@@ -47,10 +51,12 @@ class BlockTridiagonalLDLT {
   void substitute(std::vector<Vec6>& x) const;  // in place
   std::vector<Mat6> diag_;            // copy of A_ii for the refinement residual
   std::vector<Vec6> rhs_, residual_;
-  std::vector<Mat6> d_inv_;           // D_i^{-1}
-  std::vector<Mat6> w_;               // W_i (w_[0] unused)
+  std::vector<Mat6> d_inv_;           // D_k^{-1} (k < m), M^{-1}, E_k^{-1} (k > m)
+  std::vector<Mat6> w_;               // W_k (1 <= k <= m), U_k (k > m); w_[0] unused
   std::vector<Mat6> lower_;           // copy of A_{i,i-1} for the forward pass
+  std::vector<Mat6> lower_t_;         // A_{i-1,i} = A_{i,i-1}^T for the refinement residual
   int failed_block_ = -1;
+  int meet_ = 0;                      // the block where the two elimination chains meet
 };
 
 }  // namespace endoarch

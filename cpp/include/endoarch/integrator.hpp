@@ -189,6 +189,8 @@ class RodSystem {
   double rest_twist_ = 0.0;
   Mat3 rest_twist_rotation_ = Mat3::Identity();
   ElementParams element(int e) const;  // model element with the kinematic twist applied
+  // elements e .. e+count-1 for the batched kernels: the model's, or twisted copies in `twisted`
+  void batch_params(int e, int count, ElementParams* twisted, const ElementParams** params) const;
   std::shared_ptr<const Wall> wall_;
   ContactParams contact_params_;
   std::vector<CollisionPoint> points_;
