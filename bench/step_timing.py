@@ -61,7 +61,7 @@ def main() -> None:
     while sim.inserted_length < 150.0:  # insert 150 mm first
         sim.step(40.0, 0.0 if args.scenario == "tube" else rng.uniform(-3.14, 3.14))
     totals, split, failures = [], np.zeros(3), 0
-    iterations = []
+    iterations, factorisations = [], []
     for k in range(args.steps):
         if args.scenario == "tube":
             v, w = 25.0, 0.0  # the reference's steady insertion
@@ -76,6 +76,7 @@ def main() -> None:
             continue
         totals.append(st["seconds_total"])
         iterations.append(st["newton_iterations"])
+        factorisations.append(st["factorisations"])
         split += [st["seconds_assembly"], st["seconds_factor"], st["seconds_solve"]]
         if (k + 1) % 100 == 0:
             print(f"{k + 1} steps, median {np.median(totals) * 1e3:.2f} ms, inserted {sim.inserted_length:.0f} mm")
@@ -93,6 +94,8 @@ def main() -> None:
         "steps_per_second": round(len(totals) / total, 1),
         "real_time_factor": round(len(totals) * CONTROL_PERIOD / total, 1),
         "newton_iterations_per_step": round(float(np.mean(iterations)), 2),
+        # above the iterations: the retries of Hessians shifted to be positive definite
+        "factorisations_per_step": round(float(np.mean(factorisations)), 2),
         "split_assembly": round(split[0] / total, 3),
         "split_factor": round(split[1] / total, 3),
         "split_solve": round(split[2] / total, 3),

@@ -82,6 +82,7 @@ void bind_simulation(py::module_& m) {
              d["bisections"] = st.bisections;
              d["backtracks"] = st.backtracks;
              d["regularisations"] = st.regularisations;
+             d["factorisations"] = st.factorisations;
              d["stalled_substeps"] = st.stalled_substeps;
              d["held_substeps"] = st.held_substeps;
              d["damped_substeps"] = st.damped_substeps;

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstring>
+#include <stdexcept>
 #include <type_traits>
 
 namespace endoarch {
@@ -826,21 +827,24 @@ int element_batch_size() {
   return 4;
 }
 
-bool element_accumulate_batch(const ElementParams* const* params, const Vec3* x, const Quat* q,
+bool element_accumulate_batch(int count, const ElementParams* const* params, const Vec3* x, const Quat* q,
                               Vec6* gradient, Mat6* diag, Mat6* lower, ElementChord* chord) {
 #if ENDOARCH_AVX_DISPATCH
-  if (cpu_has_avx512()) return batch_avx512(params, x, q, gradient, diag, lower, chord);
-  if (cpu_has_avx()) return batch_avx(params, x, q, gradient, diag, lower, chord);
+  if (count == 8 && cpu_has_avx512()) return batch_avx512(params, x, q, gradient, diag, lower, chord);
+  if (count == 4 && cpu_has_avx()) return batch_avx(params, x, q, gradient, diag, lower, chord);
 #endif
-  return batch_baseline(params, x, q, gradient, diag, lower, chord);
+  if (count == 4) return batch_baseline(params, x, q, gradient, diag, lower, chord);
+  throw std::invalid_argument("element_accumulate_batch: count must be 4 or element_batch_size()");
 }
 
-bool element_energy_batch(const ElementParams* const* params, const Vec3* x, const Quat* q, double* energy) {
+bool element_energy_batch(int count, const ElementParams* const* params, const Vec3* x, const Quat* q,
+                          double* energy) {
 #if ENDOARCH_AVX_DISPATCH
-  if (cpu_has_avx512()) return energy_avx512(params, x, q, energy);
-  if (cpu_has_avx()) return energy_avx(params, x, q, energy);
+  if (count == 8 && cpu_has_avx512()) return energy_avx512(params, x, q, energy);
+  if (count == 4 && cpu_has_avx()) return energy_avx(params, x, q, energy);
 #endif
-  return energy_baseline(params, x, q, energy);
+  if (count == 4) return energy_baseline(params, x, q, energy);
+  throw std::invalid_argument("element_energy_batch: count must be 4 or element_batch_size()");
 }
 
 }  // namespace endoarch

@@ -69,6 +69,7 @@ void RodSystem::start_increment() {
   step_start_v_ = state_.velocity;
   step_start_w_ = state_.angular_velocity;
   for (auto& t : theta_acc_) t.setZero();
+  last_shift_ = kMinShift;  // a step depends on its start state only (snapshots stay exact)
 }
 
 int RodSystem::check_node(int node) const {
@@ -431,16 +432,16 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
   // Four elements at a time through the SIMD kernel (same results bit for bit), the rest and any
   // batch with a large relative rotation one by one.
   int e = b0;
-  const int batch = element_batch_size();
   ElementParams twisted[kMaxElementBatch];
   const ElementParams* params[kMaxElementBatch];
-  for (; e + batch <= n - 1; e += batch) {
-    batch_params(e, batch, twisted, params);
-    if (!element_accumulate_batch(params, &state_.position[e], &state_.orientation[e], &gradient_[e],
-                                  with_hessian ? &hessian_.diag[e - b0] : nullptr,
-                                  &hessian_.lower[e + 1 - b0], &chord_[e]))
-      for (int j = 0; j < batch; ++j) one_element(e + j);
-  }
+  for (const int batch : {element_batch_size(), 4})
+    for (; e + batch <= n - 1; e += batch) {
+      batch_params(e, batch, twisted, params);
+      if (!element_accumulate_batch(batch, params, &state_.position[e], &state_.orientation[e], &gradient_[e],
+                                    with_hessian ? &hessian_.diag[e - b0] : nullptr,
+                                    &hessian_.lower[e + 1 - b0], &chord_[e]))
+        for (int j = 0; j < batch; ++j) one_element(e + j);
+    }
   for (; e < n - 1; ++e) one_element(e);
   if (wall_) {
     Vec3 g;
@@ -531,6 +532,7 @@ bool RodSystem::factor_and_solve(SolveReport& report) {
   solve_out_.resize(blocks);
   for (int i = b0; i < n; ++i) solve_in_[i - b0] = -gradient_[i];
   auto factor = [&]() {
+    ++report.factorisations;
     return linear_solver == LinearSolverKind::Cholmod ? cholmod_.factor(hessian_) : btd_.factor(hessian_);
   };
   auto t0 = Clock::now();
@@ -538,14 +540,18 @@ bool RodSystem::factor_and_solve(SolveReport& report) {
   if (!ok) {
     // Indefinite Hessian (e.g. a compressed wire past buckling): shift the diagonal by a growing
     // fraction of itself (Levenberg-Marquardt) until it is positive definite.
+    // The search starts a decade below the shift that last worked in this step: successive
+    // iterations of a compressed wire need similar shifts, and each failed try costs a (partial)
+    // factorisation.
     ++report.regularisations;
     for (int k = 0; k < blocks; ++k) diag_backup_[k] = hessian_.diag[k];
-    for (double tau = 1e-8; tau <= 1e6 && !ok; tau *= 10.0) {
+    for (double tau = std::max(kMinShift, 0.1 * last_shift_); tau <= 1e6 && !ok; tau *= 10.0) {
       for (int k = 0; k < blocks; ++k) {
         hessian_.diag[k] = diag_backup_[k];
         for (int c = 0; c < 6; ++c) hessian_.diag[k](c, c) += tau * std::abs(diag_backup_[k](c, c)) + 1e-300;
       }
       ok = factor();
+      if (ok) last_shift_ = tau;
     }
   }
   report.seconds_factor += seconds_since(t0);
@@ -572,21 +578,21 @@ double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x
   double phi = 0.0;
   ElementStrain st;
   int e = first_;
-  const int batch = element_batch_size();
   ElementParams twisted[kMaxElementBatch];
   const ElementParams* params[kMaxElementBatch];
   double energy[kMaxElementBatch];
-  for (; e + batch <= n - 1; e += batch) {
-    batch_params(e, batch, twisted, params);
-    if (element_energy_batch(params, &x[e], &q[e], energy)) {
-      for (int j = 0; j < batch; ++j) phi += energy[j];
-      continue;
+  for (const int batch : {element_batch_size(), 4})
+    for (; e + batch <= n - 1; e += batch) {
+      batch_params(e, batch, twisted, params);
+      if (element_energy_batch(batch, params, &x[e], &q[e], energy)) {
+        for (int j = 0; j < batch; ++j) phi += energy[j];
+        continue;
+      }
+      for (int j = 0; j < batch; ++j) {
+        element_strain(*params[j], x[e + j], q[e + j], x[e + j + 1], q[e + j + 1], st);
+        phi += st.energy;
+      }
     }
-    for (int j = 0; j < batch; ++j) {
-      element_strain(*params[j], x[e + j], q[e + j], x[e + j + 1], q[e + j + 1], st);
-      phi += st.energy;
-    }
-  }
   for (; e < n - 1; ++e) {
     element_strain(element(e), x[e], q[e], x[e + 1], q[e + 1], st);
     phi += st.energy;

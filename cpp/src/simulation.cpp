@@ -203,6 +203,7 @@ SolveReport Simulation::solve_substep(const RodState& before, double length0, do
   stats.newton_iterations += r.iterations;
   stats.backtracks += r.backtracks;
   stats.regularisations += r.regularisations;
+  stats.factorisations += r.factorisations;
   stats.seconds_assembly += r.seconds_assembly;
   stats.seconds_factor += r.seconds_factor;
   stats.seconds_solve += r.seconds_solve;

@@ -158,74 +158,82 @@ TEST(Element, LogAndExpAreInverse) {
 // one-element calls add, into the block rows of a chain; a batch with a relative rotation beyond
 // its series (0.56 rad) is refused, leaving the outputs untouched.
 TEST(Element, BatchKernelMatchesOneElementBitForBit) {
-  const int nb = element_batch_size();
-  ASSERT_TRUE(nb == 4 || nb == 8);
-  std::mt19937 rng(6);
-  std::normal_distribution<double> nd(0.0, 1.0);
-  for (int trial = 0; trial < 10; ++trial) {
-    const bool large = trial == 9;  // one element twisted by 0.8 rad
-    std::vector<Vec3> x(nb + 1);
-    std::vector<Quat> q(nb + 1);
-    std::vector<ElementParams> params(nb);
-    for (int i = 0; i <= nb; ++i) {
-      x[i] = Vec3(2e-3 * i, 0.0, 0.0) + 1e-4 * Vec3(nd(rng), nd(rng), nd(rng));
-      q[i] = random_rotation(rng, 0.2);
+  for (const int nb : {element_batch_size(), 4}) {
+    ASSERT_TRUE(nb == 4 || nb == 8);
+    std::mt19937 rng(6);
+    std::normal_distribution<double> nd(0.0, 1.0);
+    for (int trial = 0; trial < 10; ++trial) {
+      const bool large = trial == 9;  // one element twisted by 0.8 rad
+      std::vector<Vec3> x(nb + 1);
+      std::vector<Quat> q(nb + 1);
+      std::vector<ElementParams> params(nb);
+      for (int i = 0; i <= nb; ++i) {
+        x[i] = Vec3(2e-3 * i, 0.0, 0.0) + 1e-4 * Vec3(nd(rng), nd(rng), nd(rng));
+        q[i] = random_rotation(rng, 0.2);
+      }
+      if (large) q[2] = q[1] * exp_quat(Vec3(0.8, 0.0, 0.0));
+      for (int e = 0; e < nb; ++e) {
+        Config rest;
+        rest.x0 = Vec3::Zero();
+        rest.q0 = Quat::Identity();
+        rest.x1 = Vec3(2e-3, 1e-4 * e, 0.0);
+        rest.q1 = exp_quat(Vec3(0.0, 0.0, 0.05 * e));
+        params[e] = sample_element(2e-3 * (1.0 + 0.1 * e), rest);
+      }
+      // references: one-element calls accumulated the way the integrator does
+      std::vector<Vec6> g_ref(nb + 1, Vec6::Constant(0.25));
+      std::vector<Mat6> d_ref(nb + 1, Mat6::Constant(0.5)), l_ref(nb, Mat6::Constant(-0.5));
+      std::vector<ElementChord> c_ref(nb);
+      std::vector<double> u_ref(nb);
+      for (int e = 0; e < nb; ++e) {
+        Vec12 g;
+        Mat12 h;
+        u_ref[e] = element_energy_gradient_hessian(params[e], x[e], q[e], x[e + 1], q[e + 1], g, &h, &c_ref[e]);
+        g_ref[e] += g.head<6>();
+        g_ref[e + 1] += g.tail<6>();
+        d_ref[e] += h.topLeftCorner<6, 6>();
+        d_ref[e + 1] += h.bottomRightCorner<6, 6>();
+        l_ref[e] += h.bottomLeftCorner<6, 6>();
+      }
+      std::vector<Vec6> g(nb + 1, Vec6::Constant(0.25));
+      std::vector<Mat6> d(nb + 1, Mat6::Constant(0.5)), l(nb, Mat6::Constant(-0.5));
+      std::vector<ElementChord> c(nb);
+      std::vector<const ElementParams*> p(nb);
+      for (int e = 0; e < nb; ++e) p[e] = &params[e];
+      std::vector<double> u(nb, -1.0);
+      const bool done = element_accumulate_batch(nb, p.data(), x.data(), q.data(), g.data(), d.data(), l.data(), c.data());
+      EXPECT_EQ(element_energy_batch(nb, p.data(), x.data(), q.data(), u.data()), done);
+      if (large) {
+        EXPECT_FALSE(done);
+        for (int i = 0; i <= nb; ++i) EXPECT_EQ(g[i], Vec6::Constant(0.25));
+        for (int i = 0; i <= nb; ++i) EXPECT_EQ(d[i], Mat6::Constant(0.5));
+        continue;
+      }
+      ASSERT_TRUE(done) << "trial " << trial;
+      for (int i = 0; i <= nb; ++i) {
+        EXPECT_EQ(g[i], g_ref[i]) << "gradient of node " << i << ", trial " << trial;
+        EXPECT_EQ(d[i], d_ref[i]) << "diagonal block " << i << ", trial " << trial;
+      }
+      for (int e = 0; e < nb; ++e) {
+        EXPECT_EQ(l[e], l_ref[e]) << "lower block " << e << ", trial " << trial;
+        EXPECT_EQ(c[e].b, c_ref[e].b);
+        EXPECT_EQ(c[e].rm, c_ref[e].rm);
+        EXPECT_EQ(c[e].db_dtheta, c_ref[e].db_dtheta);
+        EXPECT_EQ(u[e], u_ref[e]) << "energy of element " << e;
+      }
+      // without the Hessian: gradients and chords only
+      std::vector<Vec6> g2(nb + 1, Vec6::Constant(0.25));
+      std::vector<ElementChord> c2(nb);
+      ASSERT_TRUE(element_accumulate_batch(nb, p.data(), x.data(), q.data(), g2.data(), nullptr, nullptr, c2.data()));
+      for (int i = 0; i <= nb; ++i) EXPECT_EQ(g2[i], g_ref[i]);
+      EXPECT_EQ(c2[nb - 1].db_dtheta, c_ref[nb - 1].db_dtheta);
     }
-    if (large) q[2] = q[1] * exp_quat(Vec3(0.8, 0.0, 0.0));
-    for (int e = 0; e < nb; ++e) {
-      Config rest;
-      rest.x0 = Vec3::Zero();
-      rest.q0 = Quat::Identity();
-      rest.x1 = Vec3(2e-3, 1e-4 * e, 0.0);
-      rest.q1 = exp_quat(Vec3(0.0, 0.0, 0.05 * e));
-      params[e] = sample_element(2e-3 * (1.0 + 0.1 * e), rest);
-    }
-    // references: one-element calls accumulated the way the integrator does
-    std::vector<Vec6> g_ref(nb + 1, Vec6::Constant(0.25));
-    std::vector<Mat6> d_ref(nb + 1, Mat6::Constant(0.5)), l_ref(nb, Mat6::Constant(-0.5));
-    std::vector<ElementChord> c_ref(nb);
-    std::vector<double> u_ref(nb);
-    for (int e = 0; e < nb; ++e) {
-      Vec12 g;
-      Mat12 h;
-      u_ref[e] = element_energy_gradient_hessian(params[e], x[e], q[e], x[e + 1], q[e + 1], g, &h, &c_ref[e]);
-      g_ref[e] += g.head<6>();
-      g_ref[e + 1] += g.tail<6>();
-      d_ref[e] += h.topLeftCorner<6, 6>();
-      d_ref[e + 1] += h.bottomRightCorner<6, 6>();
-      l_ref[e] += h.bottomLeftCorner<6, 6>();
-    }
-    std::vector<Vec6> g(nb + 1, Vec6::Constant(0.25));
-    std::vector<Mat6> d(nb + 1, Mat6::Constant(0.5)), l(nb, Mat6::Constant(-0.5));
-    std::vector<ElementChord> c(nb);
-    std::vector<const ElementParams*> p(nb);
-    for (int e = 0; e < nb; ++e) p[e] = &params[e];
-    std::vector<double> u(nb, -1.0);
-    const bool done = element_accumulate_batch(p.data(), x.data(), q.data(), g.data(), d.data(), l.data(), c.data());
-    EXPECT_EQ(element_energy_batch(p.data(), x.data(), q.data(), u.data()), done);
-    if (large) {
-      EXPECT_FALSE(done);
-      for (int i = 0; i <= nb; ++i) EXPECT_EQ(g[i], Vec6::Constant(0.25));
-      for (int i = 0; i <= nb; ++i) EXPECT_EQ(d[i], Mat6::Constant(0.5));
-      continue;
-    }
-    ASSERT_TRUE(done) << "trial " << trial;
-    for (int i = 0; i <= nb; ++i) {
-      EXPECT_EQ(g[i], g_ref[i]) << "gradient of node " << i << ", trial " << trial;
-      EXPECT_EQ(d[i], d_ref[i]) << "diagonal block " << i << ", trial " << trial;
-    }
-    for (int e = 0; e < nb; ++e) {
-      EXPECT_EQ(l[e], l_ref[e]) << "lower block " << e << ", trial " << trial;
-      EXPECT_EQ(c[e].b, c_ref[e].b);
-      EXPECT_EQ(c[e].rm, c_ref[e].rm);
-      EXPECT_EQ(c[e].db_dtheta, c_ref[e].db_dtheta);
-      EXPECT_EQ(u[e], u_ref[e]) << "energy of element " << e;
-    }
-    // without the Hessian: gradients and chords only
-    std::vector<Vec6> g2(nb + 1, Vec6::Constant(0.25));
-    std::vector<ElementChord> c2(nb);
-    ASSERT_TRUE(element_accumulate_batch(p.data(), x.data(), q.data(), g2.data(), nullptr, nullptr, c2.data()));
-    for (int i = 0; i <= nb; ++i) EXPECT_EQ(g2[i], g_ref[i]);
-    EXPECT_EQ(c2[nb - 1].db_dtheta, c_ref[nb - 1].db_dtheta);
   }
+}
+
+TEST(Element, BatchOfAnotherSizeIsRejected) {
+  std::vector<Vec3> x(4, Vec3::Zero());
+  std::vector<Quat> q(4, Quat::Identity());
+  double energy[3];
+  EXPECT_THROW(element_energy_batch(3, nullptr, x.data(), q.data(), energy), std::invalid_argument);
 }

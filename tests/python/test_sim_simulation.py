@@ -195,9 +195,9 @@ def test_a_jammed_push_is_held_instead_of_failing():
                 return info, held.total
 
     info, _ = run(False)
-    assert "sim_error" in info and info["steps"] == 74
+    assert "sim_error" in info and info["steps"] == 75
     info, held = run(True)
-    assert info["steps"] > 74 and held > 0  # the failing step went through (a later one may fail)
+    assert info["steps"] > 75 and held > 0  # the failing step went through (a later one may fail)
 
 
 # A recorded scripted-expert episode (type I arch seed 4 at scale 1, env seed 4), run-length

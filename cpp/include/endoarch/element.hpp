@@ -49,9 +49,9 @@ double element_energy_gradient_hessian(const ElementParams& p, const Vec3& x0, c
                                        const Vec3& x1, const Quat& q1, Vec12& gradient,
                                        Mat12* hessian, ElementChord* chord = nullptr);
 
-// Batches of consecutive elements through SIMD kernels (lanes across elements), bit for bit the
-// results of the one-element functions. The batch size B is element_batch_size(): 8 where the
-// CPU has AVX-512, else 4 (AVX, or the x86-64 baseline SSE2); at most kMaxElementBatch.
+// Batches of B consecutive elements through SIMD kernels (lanes across elements), bit for bit
+// the results of the one-element functions. B is 4, or element_batch_size() (8 where the CPU has
+// AVX-512, else 4: AVX, or the x86-64 baseline SSE2); at most kMaxElementBatch.
 constexpr int kMaxElementBatch = 8;
 int element_batch_size();
 // Elements e .. e+B-1: adds the gradients into gradient[0..B] (nodes e .. e+B) and, unless diag
@@ -60,10 +60,11 @@ int element_batch_size();
 // constants; x, q: nodes e .. e+B. Returns false, having written nothing, when some element's
 // relative rotation exceeds 0.56 rad (beyond the series of the batched log map): the caller
 // then takes element_energy_gradient_hessian for these B elements.
-bool element_accumulate_batch(const ElementParams* const* params, const Vec3* x, const Quat* q,
+bool element_accumulate_batch(int count, const ElementParams* const* params, const Vec3* x, const Quat* q,
                               Vec6* gradient, Mat6* diag, Mat6* lower, ElementChord* chord);
 // The energies of elements e .. e+B-1 into energy[0..B-1] (element_strain's); false as above.
-bool element_energy_batch(const ElementParams* const* params, const Vec3* x, const Quat* q, double* energy);
+bool element_energy_batch(int count, const ElementParams* const* params, const Vec3* x, const Quat* q,
+                          double* energy);
 
 // Midpoint frame of two node orientations: normalised q0 + q1 after aligning their signs.
 Quat mid_frame(const Quat& q0, const Quat& q1);

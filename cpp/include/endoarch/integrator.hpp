@@ -53,6 +53,7 @@ struct SolveReport {
   int iterations = 0;        // Newton iterations, summed over load steps
   int load_steps = 0;        // completed load steps
   int regularisations = 0;   // iterations whose Hessian had to be shifted to be positive definite
+  int factorisations = 0;    // attempted factorisations (a regularised iteration takes several)
   int backtracks = 0;        // line-search reductions (the chord-following trial counts as one try)
   double last_step_norm = 0.0;
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0;
@@ -188,6 +189,8 @@ class RodSystem {
   int first_ = 0;
   double rest_twist_ = 0.0;
   Mat3 rest_twist_rotation_ = Mat3::Identity();
+  static constexpr double kMinShift = 1e-8;  // smallest relative diagonal shift of a regularisation
+  double last_shift_ = kMinShift;            // the shift that last made the Hessian positive definite
   ElementParams element(int e) const;  // model element with the kinematic twist applied
   // elements e .. e+count-1 for the batched kernels: the model's, or twisted copies in `twisted`
   void batch_params(int e, int count, ElementParams* twisted, const ElementParams** params) const;

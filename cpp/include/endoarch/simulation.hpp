@@ -77,6 +77,7 @@ struct StepStats {
   int bisections = 0;
   int backtracks = 0;
   int regularisations = 0;
+  int factorisations = 0;
   int stalled_substeps = 0;  // substeps in which the insertion force limit stopped the advance (the
                              // rest of the control step then holds the inserted length)
   int held_substeps = 0;     // substeps redone holding the proximal end (hold_when_stuck)
