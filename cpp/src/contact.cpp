@@ -32,6 +32,13 @@ WallSample VesselWall::sample(const Vec3& p) const {
   return w;
 }
 
+double VesselWall::outside_reach() const { return sdf_->band_outside(); }
+
+bool VesselWall::far_outside(const Vec3& p) const {
+  const DistanceSample s = sdf_->sample(p);
+  return !s.in_band && s.value < 0.0;
+}
+
 void ContactParams::validate() const {
   auto positive = [](double v, const char* name) {
     if (!(std::isfinite(v) && v > 0.0))

@@ -301,6 +301,20 @@ int RodSystem::relinearise_missed(double penetration_tolerance, int& escaped) {
   return missed;
 }
 
+bool RodSystem::trial_tunnels() const {
+  // Only points that moved farther than the wall's outside reach since their linearisation can
+  // have got beyond it (they started inside or within reach); a distance test for the others.
+  const double reach = wall_->outside_reach();
+  for (size_t k = 0; k < points_.size(); ++k) {
+    if (!point_in_contact_range(k)) continue;
+    const CollisionPoint& c = points_[k];
+    const Vec3 p = (1.0 - c.t) * trial_x_[c.element] + c.t * trial_x_[c.element + 1];
+    if ((p - contact_[k].lin_point).squaredNorm() < reach * reach) continue;
+    if (wall_->far_outside(p)) return true;
+  }
+  return false;
+}
+
 int RodSystem::penetrating_points(double penetration_tolerance) const {
   // Points really through the wall: beyond the distance field's reach outside, or deeper than the
   // tolerance (points that only came within the alarm distance are not counted).
@@ -685,9 +699,14 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     bool accepted = false;
     // Near the solution the decrease drowns in round-off: a tiny predicted decrease is accepted.
     const double roundoff = 1e-13 * (std::abs(phi0) + 1e-30);
+    // A trial that takes a collision point through the wall beyond its reach is rejected like one
+    // without enough decrease: points not linearised (far from the wall when sampled) feel no
+    // contact potential, and an iterate could otherwise fling them tens of millimetres outside
+    // (measured during snaps), where every wall query falls back to exact FCL distances.
+    const auto tunnels = [&] { return wall_ && dt > 0.0 && trial_tunnels(); };
     if (chord_following_trial()) {
       phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
-      accepted = std::isfinite(phi) && (phi - phi0 <= 1e-4 * gd || std::abs(gd) <= roundoff);
+      accepted = std::isfinite(phi) && (phi - phi0 <= 1e-4 * gd || std::abs(gd) <= roundoff) && !tunnels();
     }
     if (!accepted) ++report.backtracks;
     for (int bt = 0; bt <= options.max_backtracks && !accepted; ++bt) {
@@ -697,7 +716,7 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
         trial_theta_[i] = theta_acc_[i] + alpha * delta_[i].tail<3>();
       }
       phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
-      if (std::isfinite(phi) && (phi - phi0 <= 1e-4 * alpha * gd || std::abs(gd) <= roundoff)) {
+      if (std::isfinite(phi) && (phi - phi0 <= 1e-4 * alpha * gd || std::abs(gd) <= roundoff) && !tunnels()) {
         accepted = true;
         break;
       }

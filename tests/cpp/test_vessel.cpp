@@ -2,6 +2,8 @@
 // the narrow-band SDF against the exact path. Units: metres. No timing here (see bench/).
 #include "endoarch/vessel.hpp"
 
+#include "endoarch/contact.hpp"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -588,6 +590,28 @@ TEST(VesselSdf, RejectsBadOptions) {
   o = SdfOptions{};
   o.spacing = 1e-9;  // 2 mm box at 1 nm: far too many bricks
   EXPECT_THROW(VesselSdf(mesh, o), std::invalid_argument);
+}
+
+
+// The wall's cheap tunnelling test (the Newton line search rejects trials with such points):
+// true beyond the outside band of the field (analytic sphere distance), false within it and inside.
+TEST(VesselWall, FarOutsideIsBeyondTheOutsideBand) {
+  const double R = 5e-3;
+  auto mesh = std::make_shared<const VesselMesh>(icosphere(R, 4));
+  const auto sdf = std::make_shared<const VesselSdf>(mesh, SdfOptions{});
+  const VesselWall wall(sdf, false);
+  const double reach = wall.outside_reach();
+  EXPECT_DOUBLE_EQ(reach, sdf->band_outside());
+  EXPECT_TRUE(std::isinf(PlaneWall(Vector3d::Zero(), Vector3d::UnitZ()).outside_reach()));
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int i = 0; i < 500; ++i) {
+    const Vector3d dir = Vector3d(u(rng), u(rng), u(rng)).normalized();
+    EXPECT_FALSE(wall.far_outside((R - 1e-3) * dir));            // inside
+    EXPECT_FALSE(wall.far_outside((R + 0.5 * reach) * dir));     // outside, within the band
+    EXPECT_TRUE(wall.far_outside((R + 2.0 * reach + 0.5e-3) * dir));  // beyond band and cell diagonal
+    EXPECT_TRUE(wall.far_outside((R + 0.1) * dir));              // off the grid
+  }
 }
 
 }  // namespace

@@ -27,6 +27,7 @@
 
 #include "endoarch/rod.hpp"
 
+#include <limits>
 #include <memory>
 #include <vector>
 
@@ -45,6 +46,12 @@ class Wall {
  public:
   virtual ~Wall() = default;
   virtual WallSample sample(const Vec3& p) const = 0;
+  // How far outside the lumen the wall still resolves points (a point beyond is "far outside",
+  // tunnelled through the wall); infinite for walls without such a limit.
+  virtual double outside_reach() const { return std::numeric_limits<double>::infinity(); }
+  // Cheaply: p lies outside the lumen beyond outside_reach() (sample() may take an expensive
+  // exact query there).
+  virtual bool far_outside(const Vec3& p) const { return false; }
 };
 
 // Half-space n . (p - origin) >= 0 (the lumen side); for the validation cases.
@@ -63,6 +70,8 @@ class VesselWall final : public Wall {
  public:
   VesselWall(std::shared_ptr<const VesselSdf> sdf, bool exact);
   WallSample sample(const Vec3& p) const override;
+  double outside_reach() const override;
+  bool far_outside(const Vec3& p) const override;
   const std::shared_ptr<const VesselSdf>& sdf() const { return sdf_; }
 
  private:

@@ -191,6 +191,7 @@ class RodSystem {
   Mat3 rest_twist_rotation_ = Mat3::Identity();
   static constexpr double kMinShift = 1e-8;  // smallest relative diagonal shift of a regularisation
   double last_shift_ = kMinShift;            // the shift that last made the Hessian positive definite
+  bool trial_tunnels() const;  // a collision point of trial_x_ is far outside the wall
   ElementParams element(int e) const;  // model element with the kinematic twist applied
   // elements e .. e+count-1 for the batched kernels: the model's, or twisted copies in `twisted`
   void batch_params(int e, int count, ElementParams* twisted, const ElementParams** params) const;
