@@ -690,9 +690,9 @@ ENDOARCH_INLINE bool batch_body(const ElementParams* const* p, const Vec3* x, co
     g1[j] = gradient[j + 1].data();
     c[j] = chord[j].b.data();
   }
-  // each element's node-(e+1) part before the next element's node-(e+1) part, as a loop over
-  // the elements one by one adds them
-  put_lanes<true, N>(out.gradient + 6, 6, g1);
+  // each element's node-(e+1) part is written first, then the next element's part added, as a
+  // loop over the elements one by one does
+  put_lanes<false, N>(out.gradient + 6, 6, g1);
   put_lanes<true, N>(out.gradient, 6, g0);
   put_lanes<false, N>(out.chord, 30, c);
   if (diag) {
@@ -704,9 +704,9 @@ ENDOARCH_INLINE bool batch_body(const ElementParams* const* p, const Vec3* x, co
       h1[j] = diag[j + 1].data();
       hl[j] = lower[j].data();
     }
-    put_lanes<true, N>(out.d1, 36, h1);
+    put_lanes<false, N>(out.d1, 36, h1);
     put_lanes<true, N>(out.d0, 36, h0);
-    put_lanes<true, N>(out.lo, 36, hl);
+    put_lanes<false, N>(out.lo, 36, hl);
   }
   return true;
 }

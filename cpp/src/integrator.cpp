@@ -9,6 +9,17 @@ namespace endoarch {
 
 namespace {
 using Clock = std::chrono::steady_clock;
+
+// All count entries finite: x * 0 is 0 for a finite x and NaN for NaN or inf, and four
+// independent sums vectorise (Eigen's allFinite compares entry by entry).
+bool all_finite(const double* p, int count) {
+  double acc[4] = {0.0, 0.0, 0.0, 0.0};
+  int i = 0;
+  for (; i + 4 <= count; i += 4)
+    for (int k = 0; k < 4; ++k) acc[k] += p[i + k] * 0.0;
+  for (; i < count; ++i) acc[0] += p[i] * 0.0;
+  return (acc[0] + acc[1]) + (acc[2] + acc[3]) == 0.0;
+}
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
@@ -427,8 +438,10 @@ void RodSystem::contacts(std::vector<ContactRecord>& out) const {
 bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
   const int n = model_.num_nodes;
   const int b0 = first_;  // node i <-> block i - b0
-  if (with_hessian) hessian_.set_zero();
-  for (int i = b0; i < n; ++i) gradient_[i].setZero();
+  // The elements write each block row they reach first (node k's from element k-1) and add to
+  // it after (element k's): only the first node's row starts from zero, no zeroing pass.
+  gradient_[b0].setZero();
+  if (with_hessian) hessian_.diag[0].setZero();
   Vec12 ge;
   Mat12 he;
   auto one_element = [&](int e) {
@@ -436,11 +449,11 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
                                     state_.position[e + 1], state_.orientation[e + 1], ge,
                                     with_hessian ? &he : nullptr, &chord_[e]);
     gradient_[e] += ge.head<6>();
-    gradient_[e + 1] += ge.tail<6>();
+    gradient_[e + 1] = ge.tail<6>();
     if (with_hessian) {
       hessian_.diag[e - b0] += he.topLeftCorner<6, 6>();
-      hessian_.diag[e + 1 - b0] += he.bottomRightCorner<6, 6>();
-      hessian_.lower[e + 1 - b0] += he.bottomLeftCorner<6, 6>();
+      hessian_.diag[e + 1 - b0] = he.bottomRightCorner<6, 6>();
+      hessian_.lower[e + 1 - b0] = he.bottomLeftCorner<6, 6>();
     }
   };
   // Four elements at a time through the SIMD kernel (same results bit for bit), the rest and any
@@ -532,7 +545,7 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
   }
   if (with_hessian)
     for (int k = 0; k < hessian_.size() && finite; ++k)
-      finite = hessian_.diag[k].allFinite() && hessian_.lower[k].allFinite();
+      finite = all_finite(hessian_.diag[k].data(), 36) && (k == 0 || all_finite(hessian_.lower[k].data(), 36));
   return finite;
 }
 

@@ -154,9 +154,9 @@ TEST(Element, LogAndExpAreInverse) {
 }
 
 // The SIMD kernel for a batch of B elements (8 with AVX-512, else 4; ctest runs it once more
-// with ENDOARCH_NO_AVX512=1 and once with ENDOARCH_NO_AVX=1) adds exactly (bit for bit) what B
-// one-element calls add, into the block rows of a chain; a batch with a relative rotation beyond
-// its series (0.56 rad) is refused, leaving the outputs untouched.
+// with ENDOARCH_NO_AVX512=1 and once with ENDOARCH_NO_AVX=1) assembles exactly (bit for bit) what
+// B one-element calls give, into the block rows of a chain; a batch with a relative rotation
+// beyond its series (0.56 rad) is refused, leaving the outputs untouched.
 TEST(Element, BatchKernelMatchesOneElementBitForBit) {
   for (const int nb : {element_batch_size(), 4}) {
     ASSERT_TRUE(nb == 4 || nb == 8);
@@ -180,7 +180,8 @@ TEST(Element, BatchKernelMatchesOneElementBitForBit) {
         rest.q1 = exp_quat(Vec3(0.0, 0.0, 0.05 * e));
         params[e] = sample_element(2e-3 * (1.0 + 0.1 * e), rest);
       }
-      // references: one-element calls accumulated the way the integrator does
+      // references: one-element calls assembled the way the integrator does (node e+1's rows
+      // written by element e, then added to by element e+1)
       std::vector<Vec6> g_ref(nb + 1, Vec6::Constant(0.25));
       std::vector<Mat6> d_ref(nb + 1, Mat6::Constant(0.5)), l_ref(nb, Mat6::Constant(-0.5));
       std::vector<ElementChord> c_ref(nb);
@@ -190,10 +191,10 @@ TEST(Element, BatchKernelMatchesOneElementBitForBit) {
         Mat12 h;
         u_ref[e] = element_energy_gradient_hessian(params[e], x[e], q[e], x[e + 1], q[e + 1], g, &h, &c_ref[e]);
         g_ref[e] += g.head<6>();
-        g_ref[e + 1] += g.tail<6>();
+        g_ref[e + 1] = g.tail<6>();
         d_ref[e] += h.topLeftCorner<6, 6>();
-        d_ref[e + 1] += h.bottomRightCorner<6, 6>();
-        l_ref[e] += h.bottomLeftCorner<6, 6>();
+        d_ref[e + 1] = h.bottomRightCorner<6, 6>();
+        l_ref[e] = h.bottomLeftCorner<6, 6>();
       }
       std::vector<Vec6> g(nb + 1, Vec6::Constant(0.25));
       std::vector<Mat6> d(nb + 1, Mat6::Constant(0.5)), l(nb, Mat6::Constant(-0.5));

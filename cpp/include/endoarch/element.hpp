@@ -54,9 +54,11 @@ double element_energy_gradient_hessian(const ElementParams& p, const Vec3& x0, c
 // AVX-512, else 4: AVX, or the x86-64 baseline SSE2); at most kMaxElementBatch.
 constexpr int kMaxElementBatch = 8;
 int element_batch_size();
-// Elements e .. e+B-1: adds the gradients into gradient[0..B] (nodes e .. e+B) and, unless diag
-// is null, the Hessian blocks into diag[0..B] (nodes e .. e+B) and lower[0..B-1] (the blocks
-// A_{k,k-1} of nodes e+1 .. e+B); writes the chords chord[0..B-1]. params: the B elements'
+// Elements e .. e+B-1 into the block rows of a chain assembled element by element in order
+// (no zeroing pass): node e's gradient and, unless diag is null, Hessian block diag[0] get the
+// first element's part added; for nodes e+1 .. e+B, gradient[j] and diag[j] are written with
+// element e+j-1's part and then get element e+j's part added (except the last); the coupling
+// blocks lower[0..B-1] (A_{k,k-1} of nodes e+1 .. e+B) and the chords chord[0..B-1] are written. params: the B elements'
 // constants; x, q: nodes e .. e+B. Returns false, having written nothing, when some element's
 // relative rotation exceeds 0.56 rad (beyond the series of the batched log map): the caller
 // then takes element_energy_gradient_hessian for these B elements.
