@@ -306,11 +306,12 @@ void BlockTridiagonalLDLT::substitute(std::vector<Vec6>& x) const {
   substitute_body(n, meet_, d_inv_.data(), lower_.data(), lower_t_.data(), w_.data(), x.data());
 }
 
-void BlockTridiagonalLDLT::solve(const std::vector<Vec6>& b, std::vector<Vec6>& x) {
+void BlockTridiagonalLDLT::solve(const std::vector<Vec6>& b, std::vector<Vec6>& x, bool refine) {
   const int n = static_cast<int>(d_inv_.size());
   for (int i = 0; i < n; ++i) rhs_[i] = b[i];
   for (int i = 0; i < n; ++i) x[i] = rhs_[i];
   substitute(x);
+  if (!refine) return;
   residual_body(n, diag_.data(), lower_.data(), lower_t_.data(), rhs_.data(), x.data(), residual_.data());
   substitute(residual_);
   for (int i = 0; i < n; ++i) x[i] += residual_[i];

@@ -259,22 +259,25 @@ TEST(RodStatics, BlockTridiagonalAndCholmodAgreeToRoundOff) {
   }
   std::vector<Vec6> rhs(a.size()), x_btd(a.size()), x_chol(a.size());
   for (int i = 0; i < a.size(); ++i) rhs[i] = b.segment<6>(6 * i);
-  BlockTridiagonalLDLT btd;
-  ASSERT_TRUE(btd.factor(a));
-  btd.solve(rhs, x_btd);
   CholmodSolver chol;
   ASSERT_TRUE(chol.factor(a));
   chol.solve(rhs, x_chol);
-  Eigen::VectorXd xb(h.rows()), xc(h.rows());
-  for (int i = 0; i < a.size(); ++i) {
-    xb.segment<6>(6 * i) = x_btd[i];
-    xc.segment<6>(6 * i) = x_chol[i];
-  }
+  Eigen::VectorXd xc(h.rows());
+  for (int i = 0; i < a.size(); ++i) xc.segment<6>(6 * i) = x_chol[i];
   const Eigen::VectorXd x_ref = h.ldlt().solve(b);
-  // Relative agreement at the level of cond(H) * eps.
-  EXPECT_LT((xb - xc).norm(), 1e-9 * xc.norm());
-  EXPECT_LT((h * xb - b).norm(), 1e-9 * b.norm());
-  EXPECT_LT((xb - x_ref).norm(), 1e-9 * x_ref.norm());
+  BlockTridiagonalLDLT btd;
+  ASSERT_TRUE(btd.factor(a));
+  // Relative agreement at the level of cond(H) * eps: 1e-9 with one step of refinement, 1e-8
+  // without (explicit 6x6 inverses; the Newton solves use this one).
+  for (const bool refine : {true, false}) {
+    const double tol = refine ? 1e-9 : 1e-8;
+    btd.solve(rhs, x_btd, refine);
+    Eigen::VectorXd xb(h.rows());
+    for (int i = 0; i < a.size(); ++i) xb.segment<6>(6 * i) = x_btd[i];
+    EXPECT_LT((xb - xc).norm(), tol * xc.norm()) << "refine " << refine;
+    EXPECT_LT((h * xb - b).norm(), tol * b.norm()) << "refine " << refine;
+    EXPECT_LT((xb - x_ref).norm(), tol * x_ref.norm()) << "refine " << refine;
+  }
 }
 
 TEST(RodStatics, BadInputIsRejected) {

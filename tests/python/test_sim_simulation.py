@@ -175,7 +175,7 @@ class StatSum:
 
 def test_a_jammed_push_is_held_instead_of_failing():
     """A recorded scenario (type I arch seed 1, forward-biased random commands from
-    default_rng(4)) in which a step fails even at the smallest bisection without
+    default_rng(18)) in which a step fails even at the smallest bisection without
     hold_when_stuck; with it the same step goes through holding the proximal end
     (step()["held_substeps"] > 0). Snap damping is off in both runs (it rescues such steps first;
     with it on the hold is rarely needed). If a core change makes the first run pass, refresh the
@@ -186,8 +186,8 @@ def test_a_jammed_push_is_held_instead_of_failing():
         env = AorticArchNav(arch_types=["I"], seeds=[1], width_scale=1.0, height_scale=1.0,
                             max_episode_steps=80,
                             sim_options={"hold_when_stuck": hold, "snap_damping_rate": 0.0})
-        env.reset(seed=4)
-        rng = np.random.default_rng(4)
+        env.reset(seed=18)
+        rng = np.random.default_rng(18)
         held = StatSum(env, "held_substeps")
         while True:
             _, _, term, trunc, info = env.step(np.array([rng.uniform(0.3, 1.0), rng.uniform(-1, 1)]))
@@ -195,9 +195,9 @@ def test_a_jammed_push_is_held_instead_of_failing():
                 return info, held.total
 
     info, _ = run(False)
-    assert "sim_error" in info and info["steps"] == 75
+    assert "sim_error" in info and info["steps"] == 62
     info, held = run(True)
-    assert info["steps"] > 75 and held > 0  # the failing step went through (a later one may fail)
+    assert info["steps"] > 62 and held > 0  # the failing step went through (a later one may fail)
 
 
 # A recorded scripted-expert episode (type I arch seed 4 at scale 1, env seed 4), run-length
