@@ -1,5 +1,6 @@
 #include "endoarch/btd_solver.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <cstring>
@@ -165,17 +166,35 @@ ENDOARCH_INLINE Col6 matvec(const double* m, const double* x, int stride = 1) {
 }
 
 // The twisted factorisation (see btd_solver.hpp): top_schur is a step of the chain from the top,
-// bottom_schur one from the bottom. Measured against the one-chain factorisation (240 blocks):
-// substitutions about 30% faster, the factorisation about 10%.
-ENDOARCH_INLINE void top_schur(int k, const Mat6* a_diag, const Mat6* lower, const Mat6* lower_t,
-                               const Mat6* d_inv, Mat6* w, double* schur) {
+// bottom_schur one from the bottom; the Schur complements are symmetric and only their upper
+// triangles are formed (all that spd_inverse6 reads). Measured against the one-chain
+// factorisation (240 blocks): substitutions about 30% faster, the factorisation 10-20%.
+// schur = a - l w, upper triangle only (columns 0-1: rows 0-1, 2-3: rows 0-3, 4-5: all)
+ENDOARCH_INLINE void schur_upper(const double* a, const double* l, const double* w, double* schur) {
+  for (int j = 0; j < 2; ++j) {
+    const double* x = w + 6 * j;
+    const v2d acc = ((load2(l) * x[0] + load2(l + 6) * x[1]) + (load2(l + 12) * x[2] + load2(l + 18) * x[3])) +
+                    (load2(l + 24) * x[4] + load2(l + 30) * x[5]);
+    put<false>(schur + 6 * j, load2(a + 6 * j) - acc);
+  }
+  for (int j = 2; j < 4; ++j) {
+    const double* x = w + 6 * j;
+    const v4d acc = ((load4(l) * x[0] + load4(l + 6) * x[1]) + (load4(l + 12) * x[2] + load4(l + 18) * x[3])) +
+                    (load4(l + 24) * x[4] + load4(l + 30) * x[5]);
+    put<false>(schur + 6 * j, load4(a + 6 * j) - acc);
+  }
+  for (int j = 4; j < 6; ++j) Col6::store(schur + 6 * j, Col6::load(a + 6 * j) - matvec(l, w + 6 * j));
+}
+
+// (W's columns take the rows of L_k as strided scalars: no transpose needed on this side.)
+ENDOARCH_INLINE void top_schur(int k, const Mat6* a_diag, const Mat6* lower, const Mat6* d_inv, Mat6* w,
+                               double* schur) {
   const double* d = d_inv[k - 1].data();
-  const double* lt = lower_t[k].data();
   const double* l = lower[k].data();
   const double* ad = a_diag[k].data();
   double* wk = w[k].data();
-  for (int j = 0; j < 6; ++j) Col6::store(wk + 6 * j, matvec(d, lt + 6 * j));
-  for (int j = 0; j < 6; ++j) Col6::store(schur + 6 * j, Col6::load(ad + 6 * j) - matvec(l, wk + 6 * j));
+  for (int j = 0; j < 6; ++j) Col6::store(wk + 6 * j, matvec(d, l + j, 6));
+  schur_upper(ad, l, wk, schur);
 }
 ENDOARCH_INLINE void bottom_schur(int k, const Mat6* a_diag, const Mat6* lower, const Mat6* lower_t,
                                   const Mat6* d_inv, Mat6* w, double* schur) {
@@ -185,26 +204,31 @@ ENDOARCH_INLINE void bottom_schur(int k, const Mat6* a_diag, const Mat6* lower, 
   const double* ad = a_diag[k].data();
   double* u = w[k + 1].data();
   for (int j = 0; j < 6; ++j) Col6::store(u + 6 * j, matvec(e, l + 6 * j));
-  for (int j = 0; j < 6; ++j) Col6::store(schur + 6 * j, Col6::load(ad + 6 * j) - matvec(lt, u + 6 * j));
+  schur_upper(ad, lt, u, schur);
 }
 
-int factor_body(int n, int m, const Mat6* a_diag, const Mat6* a_lower, Mat6* d_inv, Mat6* w,
-                                Mat6* lower, Mat6* lower_t, Mat6* diag) {
-  for (int k = 1; k < n; ++k) {
-    lower[k] = a_lower[k];
-    const double* l = a_lower[k].data();
+// lower_t[k] = lower[k]^T for k in [begin, end)
+void transpose_lower(int begin, int end, const Mat6* lower, Mat6* lower_t) {
+  for (int k = std::max(begin, 1); k < end; ++k) {
+    const double* l = lower[k].data();
     double* lt = lower_t[k].data();
     for (int j = 0; j < 6; ++j)
       for (int i = 0; i < 6; ++i) lt[i + 6 * j] = l[j + 6 * i];
   }
+}
+
+int factor_body(int n, int m, const Mat6* a_diag, const Mat6* a_lower, Mat6* d_inv, Mat6* w,
+                                Mat6* lower, Mat6* lower_t, Mat6* diag) {
+  for (int k = 1; k < n; ++k) lower[k] = a_lower[k];
+  transpose_lower(m + 1, n, lower, lower_t);  // the bottom chain's (the top's are made if refining)
   for (int k = 0; k < n; ++k) diag[k] = a_diag[k];
-  alignas(32) double top[36], bottom[36];
+  alignas(32) double top[36] = {}, bottom[36] = {};  // upper triangles used (lower ones stay as set)
   for (int k = 0; k < m; ++k) {
     const int j = n - 1 - k;
     if (k == 0)
       std::memcpy(top, a_diag[0].data(), sizeof top);
     else
-      top_schur(k, a_diag, lower, lower_t, d_inv, w, top);
+      top_schur(k, a_diag, lower, d_inv, w, top);
     if (j > m) {
       if (j == n - 1)
         std::memcpy(bottom, a_diag[n - 1].data(), sizeof bottom);
@@ -220,7 +244,7 @@ int factor_body(int n, int m, const Mat6* a_diag, const Mat6* a_lower, Mat6* d_i
   }
   // the meeting block: both Schur updates
   if (m > 0)
-    top_schur(m, a_diag, lower, lower_t, d_inv, w, top);
+    top_schur(m, a_diag, lower, d_inv, w, top);
   else
     std::memcpy(top, a_diag[m].data(), sizeof top);
   if (m + 1 < n) {
@@ -295,6 +319,7 @@ bool BlockTridiagonalLDLT::factor(const BlockTridiagonal& a) {
   failed_block_ = -1;
   if (n == 0) return true;
   meet_ = n / 2;
+  top_transposed_ = false;
   failed_block_ = factor_body(n, meet_, a.diag.data(), a.lower.data(), d_inv_.data(), w_.data(), lower_.data(),
                          lower_t_.data(), diag_.data());
   return failed_block_ < 0;
@@ -312,6 +337,10 @@ void BlockTridiagonalLDLT::solve(const std::vector<Vec6>& b, std::vector<Vec6>& 
   for (int i = 0; i < n; ++i) x[i] = rhs_[i];
   substitute(x);
   if (!refine) return;
+  if (!top_transposed_) {  // the refinement's products need A_{k-1,k} above the meeting block too
+    transpose_lower(1, meet_ + 1, lower_.data(), lower_t_.data());
+    top_transposed_ = true;
+  }
   residual_body(n, diag_.data(), lower_.data(), lower_t_.data(), rhs_.data(), x.data(), residual_.data());
   substitute(residual_);
   for (int i = 0; i < n; ++i) x[i] += residual_[i];

@@ -56,7 +56,9 @@ class BlockTridiagonalLDLT {
   std::vector<Mat6> d_inv_;           // D_k^{-1} (k < m), M^{-1}, E_k^{-1} (k > m)
   std::vector<Mat6> w_;               // W_k (1 <= k <= m), U_k (k > m); w_[0] unused
   std::vector<Mat6> lower_;           // copy of A_{i,i-1} for the forward pass
-  std::vector<Mat6> lower_t_;         // A_{i-1,i} = A_{i,i-1}^T for the refinement residual
+  std::vector<Mat6> lower_t_;         // A_{k-1,k} = A_{k,k-1}^T: below the meeting block (the
+                                      // bottom chain), above it only once a refinement needs them
+  bool top_transposed_ = false;
   int failed_block_ = -1;
   int meet_ = 0;                      // the block where the two elimination chains meet
 };
