@@ -7,6 +7,7 @@
 #include <cstring>
 #include <stdexcept>
 #include <type_traits>
+#include <utility>
 
 namespace endoarch {
 
@@ -640,26 +641,36 @@ ENDOARCH_INLINE void put_lanes(const double (*src)[N], int count, double* const 
 }
 
 // The N elements' inputs, lane j from element j (params[j]) between nodes j and j + 1.
+// V{f(0), f(1), ..., f(N-1)}: built in registers (writing the lanes one by one into memory and
+// loading the vector back stalls on store forwarding).
+template <class V, class F, std::size_t... J>
+ENDOARCH_INLINE V make_lanes(F f, std::index_sequence<J...>) {
+  return V{f(static_cast<int>(J))...};
+}
+template <class V, class F>
+ENDOARCH_INLINE V make_lanes(F f) {
+  return make_lanes<V>(f, std::make_index_sequence<lane_count<V>>{});
+}
+
+// The N elements' inputs, lane j from element j (params[j]) between nodes j and j + 1.
 template <class V>
 ENDOARCH_INLINE void gather_input(const ElementParams* const* p, const Vec3* x, const Quat* q,
                                   ElementInput<V>& in) {
-  for (int j = 0; j < lane_count<V>; ++j) {
-    for (int i = 0; i < 3; ++i) {
-      in.x0[i][j] = x[j](i);
-      in.x1[i][j] = x[j + 1](i);
-      in.cg[i][j] = p[j]->c_gamma(i);
-      in.ck[i][j] = p[j]->c_kappa(i);
-      in.rg[i][j] = p[j]->rest_gamma(i);
-      in.rk[i][j] = p[j]->rest_kappa(i);
-    }
-    in.q0[0][j] = q[j].w();
-    in.q1[0][j] = q[j + 1].w();
-    for (int i = 0; i < 3; ++i) {
-      in.q0[i + 1][j] = q[j].vec()(i);
-      in.q1[i + 1][j] = q[j + 1].vec()(i);
-    }
-    in.l[j] = p[j]->rest_length;
+  for (int i = 0; i < 3; ++i) {
+    in.x0[i] = make_lanes<V>([&](int j) { return x[j](i); });
+    in.x1[i] = make_lanes<V>([&](int j) { return x[j + 1](i); });
+    in.cg[i] = make_lanes<V>([&](int j) { return p[j]->c_gamma(i); });
+    in.ck[i] = make_lanes<V>([&](int j) { return p[j]->c_kappa(i); });
+    in.rg[i] = make_lanes<V>([&](int j) { return p[j]->rest_gamma(i); });
+    in.rk[i] = make_lanes<V>([&](int j) { return p[j]->rest_kappa(i); });
   }
+  // (w, x, y, z); Eigen stores (x, y, z, w)
+  for (int i = 0; i < 4; ++i) {
+    const int c = i == 0 ? 3 : i - 1;
+    in.q0[i] = make_lanes<V>([&](int j) { return q[j].coeffs()(c); });
+    in.q1[i] = make_lanes<V>([&](int j) { return q[j + 1].coeffs()(c); });
+  }
+  in.l = make_lanes<V>([&](int j) { return p[j]->rest_length; });
 }
 
 template <class V>
