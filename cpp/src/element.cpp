@@ -41,30 +41,34 @@ namespace {
 // ---- lane helpers: the only places where double and the lane vectors (v4d, v8d) differ -----
 template <class T>
 constexpr bool is_lanes = !std::is_same<T, double>::value;
+// V{f(0), f(1), ..., f(N-1)}: built in registers (writing the lanes one by one into memory and
+// loading the vector back stalls on store forwarding).
+template <class V, class F, std::size_t... J>
+ENDOARCH_INLINE V make_lanes(F f, std::index_sequence<J...>) {
+  return V{f(static_cast<int>(J))...};
+}
+template <class V, class F>
+ENDOARCH_INLINE V make_lanes(F f) {
+  return make_lanes<V>(f, std::make_index_sequence<lane_count<V>>{});
+}
 ENDOARCH_INLINE double lane_sqrt(double x) { return std::sqrt(x); }
 ENDOARCH_INLINE double sign_of(double d) { return d < 0.0 ? -1.0 : 1.0; }
 ENDOARCH_INLINE void store(double& dst, double v) { dst = v; }
 template <class T>
 ENDOARCH_INLINE T splat(double v) {
   if constexpr (is_lanes<T>) {
-    T r;
-    for (int j = 0; j < lane_count<T>; ++j) r[j] = v;
-    return r;
+    return make_lanes<T>([v](int) { return v; });
   } else {
     return v;
   }
 }
 template <class V, std::enable_if_t<is_lanes<V>, int> = 0>
 ENDOARCH_INLINE V lane_sqrt(V x) {
-  V r;
-  for (int j = 0; j < lane_count<V>; ++j) r[j] = std::sqrt(x[j]);
-  return r;
+  return make_lanes<V>([&x](int j) { return std::sqrt(x[j]); });
 }
 template <class V, std::enable_if_t<is_lanes<V>, int> = 0>
 ENDOARCH_INLINE V sign_of(V d) {
-  V r;
-  for (int j = 0; j < lane_count<V>; ++j) r[j] = d[j] < 0.0 ? -1.0 : 1.0;
-  return r;
+  return make_lanes<V>([&d](int j) { return d[j] < 0.0 ? -1.0 : 1.0; });
 }
 template <class V, std::enable_if_t<is_lanes<V>, int> = 0>
 ENDOARCH_INLINE void store(double (&dst)[lane_count<V>], V v) {
@@ -612,8 +616,15 @@ static_assert(sizeof(ElementChord) == 30 * sizeof(double) && offsetof(ElementCho
 
 // dst[j][k] = (or +=) src[k][j] for k < count, j < N: the transpose of a (count x N) block into
 // N arrays, by 4x4 (and 2x4) transposes of 4-lane vectors.
-template <bool kAdd, int N>
+// kShuffle = false: entry by entry (the x86-64 baseline has no 4-lane shuffles, and GCC lowers
+// them through memory there).
+template <bool kAdd, int N, bool kShuffle>
 ENDOARCH_INLINE void put_lanes(const double (*src)[N], int count, double* const dst[N]) {
+  if (!kShuffle) {
+    for (int k = 0; k < count; ++k)
+      for (int j = 0; j < N; ++j) dst[j][k] = kAdd ? dst[j][k] + src[k][j] : src[k][j];
+    return;
+  }
   for (int g = 0; g < N; g += 4) {
     double* const* d = dst + g;
     int k = 0;
@@ -638,18 +649,6 @@ ENDOARCH_INLINE void put_lanes(const double (*src)[N], int count, double* const 
     for (; k < count; ++k)
       for (int j = 0; j < 4; ++j) d[j][k] = kAdd ? d[j][k] + src[k][g + j] : src[k][g + j];
   }
-}
-
-// The N elements' inputs, lane j from element j (params[j]) between nodes j and j + 1.
-// V{f(0), f(1), ..., f(N-1)}: built in registers (writing the lanes one by one into memory and
-// loading the vector back stalls on store forwarding).
-template <class V, class F, std::size_t... J>
-ENDOARCH_INLINE V make_lanes(F f, std::index_sequence<J...>) {
-  return V{f(static_cast<int>(J))...};
-}
-template <class V, class F>
-ENDOARCH_INLINE V make_lanes(F f) {
-  return make_lanes<V>(f, std::make_index_sequence<lane_count<V>>{});
 }
 
 // The N elements' inputs, lane j from element j (params[j]) between nodes j and j + 1.
@@ -685,7 +684,7 @@ ENDOARCH_INLINE bool energy_body(const ElementParams* const* p, const Vec3* x, c
   return true;
 }
 
-template <class V>
+template <class V, bool kShuffle>
 ENDOARCH_INLINE bool batch_body(const ElementParams* const* p, const Vec3* x, const Quat* q, Vec6* gradient,
                                 Mat6* diag, Mat6* lower, ElementChord* chord) {
   constexpr int N = lane_count<V>;
@@ -703,9 +702,9 @@ ENDOARCH_INLINE bool batch_body(const ElementParams* const* p, const Vec3* x, co
   }
   // each element's node-(e+1) part is written first, then the next element's part added, as a
   // loop over the elements one by one does
-  put_lanes<false, N>(out.gradient + 6, 6, g1);
-  put_lanes<true, N>(out.gradient, 6, g0);
-  put_lanes<false, N>(out.chord, 30, c);
+  put_lanes<false, N, kShuffle>(out.gradient + 6, 6, g1);
+  put_lanes<true, N, kShuffle>(out.gradient, 6, g0);
+  put_lanes<false, N, kShuffle>(out.chord, 30, c);
   if (diag) {
     double* h0[N];
     double* h1[N];
@@ -715,27 +714,27 @@ ENDOARCH_INLINE bool batch_body(const ElementParams* const* p, const Vec3* x, co
       h1[j] = diag[j + 1].data();
       hl[j] = lower[j].data();
     }
-    put_lanes<false, N>(out.d1, 36, h1);
-    put_lanes<true, N>(out.d0, 36, h0);
-    put_lanes<false, N>(out.lo, 36, hl);
+    put_lanes<false, N, kShuffle>(out.d1, 36, h1);
+    put_lanes<true, N, kShuffle>(out.d0, 36, h0);
+    put_lanes<false, N, kShuffle>(out.lo, 36, hl);
   }
   return true;
 }
 
 // One clone per instruction set: AVX-512 takes 8 elements, AVX and the baseline 4.
-#define ENDOARCH_ELEMENT_CLONES(ATTR, SUFFIX, V)                                                        \
+#define ENDOARCH_ELEMENT_CLONES(ATTR, SUFFIX, V, SHUFFLE)                                                      \
   ATTR bool batch_##SUFFIX(const ElementParams* const* p, const Vec3* x, const Quat* q, Vec6* gradient, \
                            Mat6* diag, Mat6* lower, ElementChord* chord) {                              \
-    return batch_body<V>(p, x, q, gradient, diag, lower, chord);                                        \
+    return batch_body<V, SHUFFLE>(p, x, q, gradient, diag, lower, chord);                                      \
   }                                                                                                     \
   ATTR bool energy_##SUFFIX(const ElementParams* const* p, const Vec3* x, const Quat* q, double* energy) { \
     return energy_body<V>(p, x, q, energy);                                                             \
   }
 #if ENDOARCH_AVX_DISPATCH
-ENDOARCH_ELEMENT_CLONES(ENDOARCH_AVX512, avx512, v8d)
-ENDOARCH_ELEMENT_CLONES(ENDOARCH_AVX, avx, v4d)
+ENDOARCH_ELEMENT_CLONES(ENDOARCH_AVX512, avx512, v8d, true)
+ENDOARCH_ELEMENT_CLONES(ENDOARCH_AVX, avx, v4d, true)
 #endif
-ENDOARCH_ELEMENT_CLONES(, baseline, v4d)
+ENDOARCH_ELEMENT_CLONES(, baseline, v4d, false)
 #undef ENDOARCH_ELEMENT_CLONES
 
 }  // namespace
