@@ -315,13 +315,15 @@ int RodSystem::relinearise_missed(double penetration_tolerance, int& escaped) {
 bool RodSystem::trial_tunnels() const {
   // Only points that moved farther than the wall's outside reach since their linearisation can
   // have got beyond it (they started inside or within reach); a distance test for the others.
+  // A point already beyond it in the current iterate (the predictor can put it there) does not
+  // count: no trial could help that.
   const double reach = wall_->outside_reach();
   for (size_t k = 0; k < points_.size(); ++k) {
     if (!point_in_contact_range(k)) continue;
     const CollisionPoint& c = points_[k];
     const Vec3 p = (1.0 - c.t) * trial_x_[c.element] + c.t * trial_x_[c.element + 1];
     if ((p - contact_[k].lin_point).squaredNorm() < reach * reach) continue;
-    if (wall_->far_outside(p)) return true;
+    if (wall_->far_outside(p) && !wall_->far_outside(collision_point_position(static_cast<int>(k)))) return true;
   }
   return false;
 }
