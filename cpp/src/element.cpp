@@ -360,8 +360,9 @@ ENDOARCH_INLINE void strains(const ElementInput<T>& in, const Kinematics<T>& k, 
   s.energy = 0.5 * in.l * (dot(s.gamma, s.n) + dot(s.kappa, s.m));
 }
 
-// Energy, gradient, chord and (if with_hessian) the Hessian into `out`, whose fields are
-// double (one element) or double[4] (four): see ElementBatch.
+// Energy, gradient, chord and (if with_hessian) the Hessian into `out`: an ElementSingle for one
+// element (T = double), an ElementBatch<N> for N (T a vector of N lanes), both through accessors
+// (h(i, j), b(i), rm(i, j), db(i, j)) that name the entries.
 template <class T, class Out>
 ENDOARCH_INLINE bool element_kernel(const ElementInput<T>& in, bool with_hessian, Out& out) {
   Kinematics<T> k;
