@@ -26,7 +26,9 @@ def make_sim(arch_vessel, **kw):
 def test_insertion_follows_the_aorta_and_reports_contacts(arch_vessel):
     sim = make_sim(arch_vessel)
     for _ in range(15):  # 15 x 5.33 mm = 80 mm
-        sim.step(40.0, 0.0)
+        st = sim.step(40.0, 0.0)
+        # every Newton iteration factorises its Hessian at least once (more when it is shifted)
+        assert st["factorisations"] >= st["newton_iterations"] > 0
     assert sim.inserted_length == pytest.approx(15 * 40.0 / 7.5)
     wire = sim.wire_positions()
     assert wire.shape[1] == 3 and np.allclose(wire[-1], arch_vessel[0].insertion_point)

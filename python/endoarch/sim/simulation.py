@@ -109,7 +109,11 @@ class Simulation:
 
     def step(self, translation_speed: float, rotation_speed: float, duration: float = CONTROL_PERIOD) -> dict:
         """Advance ``duration`` s at ``translation_speed`` mm/s and ``rotation_speed`` rad/s.
-        Returns solver statistics (Newton iterations, seconds per phase)."""
+        Returns solver statistics: ``newton_iterations``, ``factorisations`` (above the
+        iterations: retries of Hessians shifted to be positive definite), ``regularisations``,
+        ``backtracks``, ``bisections`` (substeps retried shorter), ``damped_substeps`` (snap
+        damping), ``stalled_substeps`` / ``held_substeps`` (insertion force limit), and
+        ``seconds_assembly``, ``seconds_factor``, ``seconds_solve``, ``seconds_total``."""
         if not (np.isfinite(translation_speed) and np.isfinite(rotation_speed)):
             raise ValueError(f"speeds must be finite, got ({translation_speed}, {rotation_speed})")
         return self._core.step(float(translation_speed) * MM, float(rotation_speed), float(duration))
