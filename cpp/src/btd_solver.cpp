@@ -16,11 +16,6 @@ void BlockTridiagonal::resize(int num_blocks) {
   lower.assign(num_blocks, Mat6::Zero());
 }
 
-void BlockTridiagonal::set_zero() {
-  for (auto& b : diag) b.setZero();
-  for (auto& b : lower) b.setZero();
-}
-
 void BlockTridiagonal::multiply(const std::vector<Vec6>& x, std::vector<Vec6>& y) const {
   const int n = size();
   for (int i = 0; i < n; ++i) {

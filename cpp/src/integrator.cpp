@@ -458,8 +458,8 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
       hessian_.lower[e + 1 - b0] = he.bottomLeftCorner<6, 6>();
     }
   };
-  // Four elements at a time through the SIMD kernel (same results bit for bit), the rest and any
-  // batch with a large relative rotation one by one.
+  // Batches of element_batch_size() (8 with AVX-512), then of 4, through the SIMD kernels (the
+  // same results bit for bit); the rest and any batch with a large relative rotation one by one.
   int e = b0;
   ElementParams twisted[kMaxElementBatch];
   const ElementParams* params[kMaxElementBatch];

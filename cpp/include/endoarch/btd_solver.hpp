@@ -16,7 +16,6 @@ struct BlockTridiagonal {
 
   void resize(int num_blocks);
   int size() const { return static_cast<int>(diag.size()); }
-  void set_zero();
   // y = A x
   void multiply(const std::vector<Vec6>& x, std::vector<Vec6>& y) const;
 };
