@@ -40,6 +40,10 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   # no contraction into FMA (which -march flags or the AVX-512 kernels would allow): the SIMD and
   # scalar kernels then round alike, bit for bit, on every machine
   target_compile_options(endoarch_core PRIVATE -Wall -Wextra -Wno-unused-parameter -ffp-contract=off)
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    # the SIMD kernels pass lane vectors only between always-inlined functions: no ABI is crossed
+    target_compile_options(endoarch_core PRIVATE -Wno-psabi)
+  endif()
   if(ENDOARCH_NATIVE)
     target_compile_options(endoarch_core PUBLIC -march=native)
   endif()
