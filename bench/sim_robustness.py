@@ -7,7 +7,7 @@ episode runs until a SimulationError or `--steps` control steps. Reports, per co
 episodes that ended in a simulation error, the fallbacks used (snap-damped, held, stalled,
 bisected substeps) and control steps per second. Ends with one JSON line of the figures.
 
-    python bench/sim_robustness.py                    # default settings vs snap damping off
+    python bench/sim_robustness.py    # defaults, snap damping off, kinematic insertion (no force cap)
     python bench/sim_robustness.py --episodes 10 --steps 60
 """
 
@@ -70,7 +70,8 @@ def main() -> None:
     ap.add_argument("--arch-seeds", type=int, nargs="+", default=[0, 1])
     args = ap.parse_args()
     arches = [AorticArch.generate("I", seed=s, width_scale=1.0, height_scale=1.0, diameter_scale=0.75) for s in args.arch_seeds]
-    configs = {"default": {}, "no snap damping": {"snap_damping_rate": 0.0}}
+    configs = {"default": {}, "no snap damping": {"snap_damping_rate": 0.0},
+               "kinematic push": {"max_insertion_force": 0.0}}
     results = run(arches, configs, args.episodes, args.steps)
     print(json.dumps({"benchmark": "sim_robustness", "episodes": args.episodes, "steps": args.steps,
                       "arch_seeds": args.arch_seeds, "results": results}))

@@ -314,6 +314,8 @@ def test_simulation_error_ends_the_episode_cleanly(cache_dir, monkeypatch):
     ({"geometry": [{"seed": 1}]}, "arch_type"),
     ({"target_branches": []}, "target_branches"),
     ({"sim_options": {"friction": 0.2}}, "friction"),
+    ({"max_insertion_force": -1.0}, "max_insertion_force"),
+    ({"sim_options": {"max_insertion_force": 0.0}}, "max_insertion_force"),
 ])
 def test_bad_arguments_raise_value_errors_naming_them(kwargs, name):
     with pytest.raises(ValueError, match=name):

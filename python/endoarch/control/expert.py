@@ -35,25 +35,34 @@ node positions tip first, inserted length, rotation, insertion force). Each cont
    tries come in at different angles.
 
 Measured (simulator of this repository, default sim options, type I arches at scale 1, env seed
-= arch seed, 200 steps): arch seeds 0-19: 4/20 reached (all lsa; 55, 53, 62 and 200 steps:
-three within the eval sets' 143-step budget), the previous version 3/20 (57/54/67 steps); arch
-seeds 20-39: 4/20 (lsa 2/3, lcca 2/5, rcca 0/6, rsa 0/3, bct 0/3; 50-110 steps) against 2/20
+= arch seed, 200 steps): arch seeds 0-19: 3/20 reached (all lsa; 55, 53 and 62 steps, within
+the eval sets' 143-step budget; 4/20 on the core before 2026-12-15); arch seeds 20-39: 4/20 (lsa 2/3, lcca 2/5, rcca 0/6, rsa 0/3, bct 0/3; 50-110 steps) against 2/20
 before: items 1, 2 and 6 take the wire past the lsa ostium to shallow lcca targets, where the
 previous version kept retracting at the lsa ostium. Far from the majority of targets the issue
 asks for.
 
-What limits it: the shaft is a stiff 0.89 mm, 80 GPa rod behind only a 15 mm soft tip; once
-the tip is about 25-35 mm into a branch the shaft itself must bend round the ostium, and the
-push at the insertion point rises to the 2 N cap with the tip at rest. From such a state (lsa,
-arch seed 3, tip 33 mm past the junction, 15 mm short of the target) no command sequence tried
-(full push, slow push, push while spinning either way, oscillating twist, retract-and-push) got
-the tip more than 0.6 mm further and lower friction (0.02) did not help, while with
-``max_insertion_force`` 8 N the expert reached that target (94 steps); over arch seeds 0-19
-and 20-39, though, the 8 N cap gave the same 4/20 and 4/20. Targets are drawn uniformly along
-the branches: those reached lie at most 39 mm past their branch's junction (one lsa at 64 mm),
-and in seeds 0-19 only 4 of 20 targets lie within 40 mm. Targets beyond the bct (rsa, rcca,
-65-115 mm deep) were never reached; entering the bct (a U-turn from the arch into a branch
-leaving upwards from the ascending aorta) also failed.
+What limits it (measured this way, ``bench/expert_reach.py``): the push. Past a branch's
+ostium the stiff shaft (0.89 mm, 80 GPa, behind a 15 mm soft tip) must itself bend into the
+branch. Pushed with 2 N, the hand limit of the default environment, the shaft bows into the
+aorta instead (it prolapses) and the tip falls back out of the branch: from arch seed 8's state
+with the tip 18 mm short of an lcca target, full push, half push and push with oscillating twist
+all gave < 2 mm progress, and so did friction 0 and a 10x or 100x softer wire (a frictionless,
+quasi-static elastic wire in rigid walls takes the same shapes at any Young's modulus, so only
+the force limit depends on it). 100 random command sequences of 30 steps from such states (arch
+seeds 5 and 8) got no closer than 17-21 mm at the 2 N limit; without the limit 4 of 100 reached
+seed 5's target, all with pushes of 17-26 N. The reference simulator drives the insertion
+kinematically, with whatever force it takes; ``max_insertion_force=0`` does the same here.
+
+| type I, scale 1, 200 steps | seeds 0-19 | seeds 20-39 |
+|---|---|---|
+| default (2 N hand limit) | 3/20 (lsa 3/6) | 4/20 (lsa 2/3, lcca 2/5) |
+| kinematic insertion | 4/20 | 4/20 |
+| kinematic, ``jam_steps=1000, stuck_steps=30`` (push through jams) | 9/20 (lsa 6/6, lcca 2/6, rcca 1/2) | 7/20 (bct 2/3, lcca 3/5, lsa 2/3) |
+
+The episodes reached by pushing through took pushes of up to 18-19 N at the insertion point
+and total wall forces of up to 56-71 N, an order of magnitude above the hand limit: figures the
+paper, whose simulator reported no forces, could not show. Even so, rsa targets (65-115 mm
+deep, past the bct) were never reached, and 16/40 is short of the majority the issue asks for.
 """
 
 from __future__ import annotations

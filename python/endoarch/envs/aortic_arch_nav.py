@@ -181,11 +181,22 @@ class AorticArchNav(gym.Env):
     mean |commanded translation speed|, the paper's metric), ``tip_speed`` (mm/s, trajectory
     length / elapsed time), ``max_contact_force`` and ``mean_contact_force`` (N: the total wall
     normal force on the wire per step, maximum and mean over the episode's steps so far),
-    ``inserted_length`` (mm), ``geometry_id``, ``target_branch``, ``target_point`` (3-D, mm);
+    ``inserted_length`` (mm), ``insertion_force`` (N, the push at the insertion point; negative
+    = pulling), ``geometry_id``, ``target_branch``, ``target_point`` (3-D, mm);
     with ``state3d=True`` also ``info["state3d"]``: the unnormalised 3-D state, a dict of
     ``tracking`` (3, 3) mm and ``tracking_previous`` (3, 3) mm (patient frame; the 3-D points
     of the tracking points), ``target`` (3,) mm, ``last_action`` (2,) in [-1, 1],
     ``inserted_length`` mm and ``rotation`` rad.
+
+    **Push** (``max_insertion_force``, N, default 2): the force the hand can push with; a substep
+    whose advance would compress the wire at the insertion point beyond it is redone without
+    advancing (the wire slips). ``0`` drives the insertion kinematically, with whatever force
+    it takes, as the reference simulator (SOFA's interventional controller) does. The choice
+    decides how deep the paper's wire gets: past a branch's ostium its stiff shaft (0.89 mm,
+    80 GPa) must bend into the branch, and the push that takes is 5-20 N (measured with the
+    privileged expert, ``bench/expert_reach.py``), while at 2 N the wire prolapses into the
+    aorta and the tip falls back out, so targets deeper than ~20 mm past an ostium stay out of
+    reach.
 
     **Geometry** (``geometry``): ``None`` (the paper's training distribution:
     ``GeometryDistribution.paper()``, six types, all seeds, width/height scale 0.7-1.3,
@@ -222,6 +233,7 @@ class AorticArchNav(gym.Env):
                  seeds: Sequence[int] | None = None, width_scale=None, height_scale=None,
                  diameter_scale=None, geometry_change_interval: int = 1,
                  target_branches: Sequence[str] | None = None, friction: float = 0.1,
+                 max_insertion_force: float = 2.0,
                  control_frequency: float = 7.5, max_translation_speed: float = 40.0,
                  max_rotation_speed: float = 3.14, mode: str = "train",
                  max_episode_steps: int | None = None, target_threshold: float = 5.0,
@@ -231,6 +243,7 @@ class AorticArchNav(gym.Env):
         super().__init__()
         # ---- validation: every bad value raises a ValueError that names its keyword
         self.friction = _positive("friction", friction, allow_zero=True)
+        self.max_insertion_force = _positive("max_insertion_force", max_insertion_force, allow_zero=True)
         self.control_frequency = _positive("control_frequency", control_frequency)
         self.max_translation_speed = _positive("max_translation_speed", max_translation_speed)
         self.max_rotation_speed = _positive("max_rotation_speed", max_rotation_speed)
@@ -255,7 +268,8 @@ class AorticArchNav(gym.Env):
         if sim_options is not None and not isinstance(sim_options, dict):
             raise ValueError(f"sim_options must be a dict of Simulation keyword arguments, got {sim_options!r}")
         self.sim_options = dict(sim_options or {})
-        bad = {"friction", "max_translation_speed", "max_rotation_speed"} & set(self.sim_options)
+        bad = {"friction", "max_translation_speed", "max_rotation_speed",
+               "max_insertion_force"} & set(self.sim_options)
         if bad:
             raise ValueError(f"sim_options must not set {sorted(bad)}: use the env's own keywords")
         if target_branches is not None:
@@ -408,7 +422,8 @@ class AorticArchNav(gym.Env):
             # Building a Simulation on a cached vessel is sub-millisecond (its field is kept).
             self.sim = Simulation(self.wire_spec, vessel, arch.insertion_point, arch.insertion_direction,
                                   friction=self.friction, max_translation_speed=self.max_translation_speed,
-                                  max_rotation_speed=self.max_rotation_speed, **self.sim_options)
+                                  max_rotation_speed=self.max_rotation_speed,
+                                  max_insertion_force=self.max_insertion_force, **self.sim_options)
             self._frame = TrackingFrame(arch)
             self._renderer = None
         self._key, self.arch, self._vessel = key, arch, vessel
@@ -527,6 +542,7 @@ class AorticArchNav(gym.Env):
             "max_contact_force": self._force_max,
             "mean_contact_force": self._force_sum / self._steps if self._steps else 0.0,
             "inserted_length": float(self.sim.inserted_length),
+            "insertion_force": float(self.sim.insertion_force),
             "geometry_id": self.arch.geometry_id,
             "target_branch": self.target_branch,
             "target_point": self.target.copy(),
@@ -539,6 +555,7 @@ class AorticArchNav(gym.Env):
                                "target": self.target.copy(),
                                "last_action": self._last_action.copy(),
                                "inserted_length": float(self.sim.inserted_length),
+            "insertion_force": float(self.sim.insertion_force),
                                "rotation": float(self.sim.rotation)}
         return info
 

@@ -83,6 +83,7 @@ class Simulation:
             self.vessel = vessel_mesh if isinstance(vessel_mesh, VesselMesh) else VesselMesh.from_lumen_mesh(vessel_mesh)
             field = self.vessel.distance_field(spacing_mm=sdf_spacing)
         self.wire_spec = wire_spec
+        self.max_insertion_force = float(max_insertion_force)
         self._core = _core.Simulation(
             wire_spec, field, exact_contact, list(self.insertion_point * MM), list(self.insertion_direction),
             friction=float(friction), substeps=int(substeps), max_translation_speed=max_translation_speed * MM,
