@@ -35,22 +35,15 @@ CONFIGS = {
 
 
 def episode(job: tuple) -> dict:
-    from endoarch.control import ExpertController
+    from endoarch.control import ExpertController, run_expert_episode
     from endoarch.envs import AorticArchNav
 
     name, seed, steps, cache_dir = job
     env_kw, expert_kw = CONFIGS[name]
     env = AorticArchNav(arch_types=["I"], seeds=[seed], width_scale=1.0, height_scale=1.0, mode="eval",
                         max_episode_steps=steps, cache_dir=cache_dir, **env_kw)
-    _, info = env.reset(seed=seed)
-    ctrl = ExpertController(**expert_kw)
-    ctrl.reset(env)
-    push = 0.0
-    for _ in range(steps):
-        _, _, terminated, truncated, info = env.step(ctrl.act(env))
-        push = max(push, info["insertion_force"])
-        if terminated or truncated:
-            break
+    info = run_expert_episode(env, seed, controller=ExpertController(**expert_kw))
+    push = info["max_push"]
     return dict(config=name, seed=seed, branch=info["target_branch"], success=bool(info["success"]),
                 steps=info["steps"], path_length=round(info["path_length"], 1), max_push=round(push, 2),
                 max_wall_force=round(info["max_contact_force"], 2), sim_error=info.get("sim_error"))

@@ -38,31 +38,20 @@ def test_expert_reaches_most_verified_targets(cache_dir):
     assert sum(reached) >= 3, reached
 
 
-
-def _max_push_episode(env, seed, ctrl, steps=200):
-    _, info = env.reset(seed=seed)
-    ctrl.reset(env)
-    push = 0.0
-    for _ in range(steps):
-        _, _, terminated, truncated, info = env.step(ctrl.act(env))
-        push = max(push, info["insertion_force"])
-        if terminated or truncated:
-            break
-    return info, push
-
-
 def test_the_push_limit_decides_whether_a_deep_lcca_target_is_reached(cache_dir):
     # Arch seed 9's target lies in the lcca, 25-30 mm past its ostium: the stiff shaft must bend
     # into the branch. Recorded (bench/expert_reach.py): pushing through jams with a kinematic
     # insertion the expert reaches it in 93 steps at a 13 N push; with the 2 N hand limit the
     # wire prolapses into the aorta instead and the push stays below 2 N.
-    hand, hand_push = _max_push_episode(_env(cache_dir, 9), 9, ExpertController(jam_steps=1000, stuck_steps=30))
-    assert not hand["success"] and hand_push < 3.0, (hand["path_length"], hand_push)
+    push_through = dict(jam_steps=1000, stuck_steps=30)
+    hand = run_expert_episode(_env(cache_dir, 9), 9, max_steps=200, controller=ExpertController(**push_through))
+    assert not hand["success"] and hand["max_push"] < 3.0, (hand["path_length"], hand["max_push"])
     env = _env(cache_dir, 9, max_insertion_force=0.0)
     assert env.sim is None or env.sim.max_insertion_force == 0.0
-    kin, kin_push = _max_push_episode(env, 9, ExpertController(jam_steps=1000, stuck_steps=30))
+    kin = run_expert_episode(env, 9, max_steps=200, controller=ExpertController(**push_through))
     assert env.unwrapped.sim.max_insertion_force == 0.0
-    assert kin["success"] and kin["target_branch"] == "lcca" and kin_push > 5.0, (kin["path_length"], kin_push)
+    assert kin["success"] and kin["target_branch"] == "lcca" and kin["max_push"] > 5.0, (kin["path_length"], kin["max_push"])
+
 
 def test_expert_interface(cache_dir):
     env = _env(cache_dir, 1, max_episode_steps=30)

@@ -306,13 +306,16 @@ class ExpertController:
 def run_expert_episode(env, seed: int | None = None, options: dict | None = None,
                        max_steps: int | None = None, controller: ExpertController | None = None) -> dict:
     """Reset ``env`` (``seed``, ``options``) and let the expert act until the episode ends or
-    ``max_steps`` steps were taken; returns the last step's info dict."""
+    ``max_steps`` steps were taken; returns the last step's info dict, with ``max_push`` added
+    (N: the largest ``insertion_force`` of the episode's steps)."""
     _, info = env.reset(seed=seed, options=options)
     ctrl = controller if controller is not None else ExpertController()
     ctrl.reset(env)
     limit = env.unwrapped.max_episode_steps if max_steps is None else int(max_steps)
+    push = 0.0
     for _ in range(limit):
         _, _, terminated, truncated, info = env.step(ctrl.act(env))
+        push = max(push, info["insertion_force"])
         if terminated or truncated:
             break
-    return info
+    return dict(info, max_push=push)
