@@ -274,6 +274,35 @@ def test_the_tip_at_an_open_vessel_end_truncates(cache_dir):
     assert min(distances[:-1]) > 7.0  # not truncated before the tip got there
 
 
+
+def test_a_bifurcation_is_not_an_open_vessel_end(cache_dir):
+    # The bct's last centerline point is where the rsa and rcca start: the lumen goes on there.
+    # Here a straight 40 mm "aorta" continued by a 40 mm child branch: pushed straight, the tip
+    # passes the aorta's last point and the episode is truncated only at the child's end.
+    from endoarch.anatomy import Branch
+    from endoarch.envs import open_vessel_ends
+    z = np.linspace(0.0, 40.0, 21)
+    line = np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1)
+    tube = Branch("aorta", line, np.full(21, 6.0))
+    child = Branch("rcca", line + [0.0, 0.0, 40.0], np.full(21, 5.0), "aorta", 20)
+    arch = AorticArch([tube, child], geometry_id="tube-continued-by-a-branch")
+    assert sorted(open_vessel_ends(arch)) == ["rcca"]
+    env = AorticArchNav(geometry=arch, cache_dir=cache_dir)
+    # (a target beyond the child's end, so that reaching it cannot end the episode first)
+    env.reset(seed=0, options={"target": ("rcca", np.array([0.0, 0.0, 120.0]))})
+    tips = []
+    for _ in range(30):
+        _, _, term, trunc, info = env.step(np.array([1.0, 0.0]))
+        tips.append(env.sim.tip_position[2])
+        if term or trunc:
+            break
+    assert trunc and info["vessel_end"] == "rcca" and tips[-1] > 70.0, (tips, info.get("vessel_end"))
+    for t in ("I", "IV", "VI"):  # bct and co end in bifurcations; every other branch ends open
+        a = AorticArch.generate(t, 3)
+        ends = open_vessel_ends(a)
+        assert sorted(ends) == ["aorta", "lcca", "lsa", "rcca", "rsa"], (t, sorted(ends))
+        assert np.array_equal(ends["rsa"][0], a.branches["rsa"].centerline[-1])
+
 # --------------------------------------------------------------------------- failures
 
 def test_simulation_error_ends_the_episode_cleanly(cache_dir, monkeypatch):

@@ -7,7 +7,7 @@
 
 import gymnasium as gym
 
-from .aortic_arch_nav import (GEOMETRY_CACHE, MODE_STEPS, AorticArchNav,
+from .aortic_arch_nav import (GEOMETRY_CACHE, MODE_STEPS, AorticArchNav, open_vessel_ends,
                               set_geometry_cache_size)
 from .observation import TRACKING_OFFSETS_MM, TrackingFrame, tracking_points
 
@@ -19,4 +19,4 @@ if ENV_ID not in gym.registry:
     gym.register(id=ENV_ID, entry_point="endoarch.envs.aortic_arch_nav:AorticArchNav")
 
 __all__ = ["AorticArchNav", "ENV_ID", "GEOMETRY_CACHE", "MODE_STEPS", "TRACKING_OFFSETS_MM",
-           "TrackingFrame", "set_geometry_cache_size", "tracking_points"]
+           "TrackingFrame", "open_vessel_ends", "set_geometry_cache_size", "tracking_points"]

@@ -37,6 +37,21 @@ VESSEL_END_MARGIN = 1.0
 VESSEL_END_MIN_INSERTED = 10.0
 
 
+def open_vessel_ends(arch) -> dict[str, tuple[np.ndarray, float]]:
+    """The open ends of an arch's vessels: branch name -> (last centerline point in mm, its
+    lumen radius). A branch whose last point is where other branches start (the bct ends in the
+    rsa / rcca bifurcation) does not end there: the lumen goes on."""
+    starts = np.array([b.centerline[0] for b in arch.branches.values() if b.parent is not None]
+                      or np.empty((0, 3)))
+    ends = {}
+    for name, b in arch.branches.items():
+        end = np.asarray(b.centerline[-1], dtype=float)
+        if len(starts) and np.min(np.linalg.norm(starts - end, axis=1)) < 0.1:  # mm
+            continue
+        ends[name] = (end, float(b.radii[-1]))
+    return ends
+
+
 # --------------------------------------------------------------------------- geometry cache
 
 class _GeometryCache:
@@ -427,10 +442,10 @@ class AorticArchNav(gym.Env):
             self._frame = TrackingFrame(arch)
             self._renderer = None
         self._key, self.arch, self._vessel = key, arch, vessel
-        names = list(arch.branches)
-        self._vessel_ends = (np.array([arch.branches[n].centerline[-1] for n in names]),
-                             np.array([arch.branches[n].radii[-1] + VESSEL_END_MARGIN for n in names]),
-                             names)
+        ends = open_vessel_ends(arch)
+        names = list(ends)
+        self._vessel_ends = (np.array([ends[n][0] for n in names]),
+                             np.array([ends[n][1] + VESSEL_END_MARGIN for n in names]), names)
         self._episodes_on_geometry += 1
 
         self.target_branch, self.target = self._pick_target(arch, options.get("target"))
