@@ -57,12 +57,14 @@ kinematically, with whatever force it takes; ``max_insertion_force=0`` does the 
 |---|---|---|
 | default (2 N hand limit) | 3/20 (lsa 3/6) | 4/20 (lsa 2/3, lcca 2/5) |
 | kinematic insertion | 4/20 | 4/20 |
-| kinematic, ``jam_steps=1000, stuck_steps=30`` (push through jams) | 9/20 (lsa 6/6, lcca 2/6, rcca 1/2) | 7/20 (bct 2/3, lcca 3/5, lsa 2/3) |
+| kinematic, ``jam_steps=1000, stuck_steps=30`` (push through jams) | 11/20 (lsa 6/6, lcca 2/6, rsa 2/5, rcca 1/2) | 9/20 (bct 2/3, lcca 3/5, lsa 2/3, rsa 1/3, rcca 1/6) |
 
 The episodes reached by pushing through took pushes of up to 18-19 N at the insertion point
 and total wall forces of up to 56-71 N, an order of magnitude above the hand limit: figures the
-paper, whose simulator reported no forces, could not show. Even so, rsa targets (65-115 mm
-deep, past the bct) were never reached, and 16/40 is short of the majority the issue asks for.
+paper, whose simulator reported no forces, could not show. Even so, 20/40 is not the clear
+majority the issue asks for; what remains is mostly entering the bct (a U-turn from the arch)
+and choosing the rcca over the rsa at the bct's bifurcation. (2 of the 40 episodes ended in a
+simulation error: kinematic pushes of 5-10 N into a branch's wall.)
 """
 
 from __future__ import annotations
