@@ -30,7 +30,7 @@ STEP_COST = -0.005
 PATH_FACTOR = -0.001
 SUCCESS_BONUS = 1.0
 # The tip "sits at an open vessel end" when it is within the end's lumen radius plus this margin
-# (mm) of a branch's last centerline point, with more than VESSEL_END_MIN_INSERTED mm inserted
+# (mm) of an open end (open_vessel_ends), with more than VESSEL_END_MIN_INSERTED mm inserted
 # (the reference's rule); the episode is then truncated. The lumen mesh closes its ends, so a
 # wire pushed on would only press against an artificial cap.
 VESSEL_END_MARGIN = 1.0
@@ -185,7 +185,8 @@ class AorticArchNav(gym.Env):
     (``arch.path_length``). **terminated** when the tip is within ``target_threshold`` mm
     (3-D) of the target; **truncated** after ``max_episode_steps`` (150 in ``mode="train"``,
     450 in ``"eval"``), when the tip sits at an open vessel end (within the end's radius + 1 mm
-    of a branch's last centerline point with more than 10 mm inserted, as the reference:
+    of a branch's last centerline point with more than 10 mm inserted, as the reference; not
+    where other branches start, as at the bct's end, see :func:`open_vessel_ends`):
     ``info["vessel_end"]`` names the branch; the mesh caps the ends, so forward motion would
     only press on an artificial cap), or when the simulation fails (``info["sim_error"]`` holds
     the message; the wire keeps the state of the start of the failed step, and the next reset
