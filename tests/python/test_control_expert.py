@@ -47,7 +47,6 @@ def test_the_push_limit_decides_whether_a_deep_lcca_target_is_reached(cache_dir)
     hand = run_expert_episode(_env(cache_dir, 9), 9, max_steps=200, controller=ExpertController(**push_through))
     assert not hand["success"] and hand["max_push"] < 3.0, (hand["path_length"], hand["max_push"])
     env = _env(cache_dir, 9, max_insertion_force=0.0)
-    assert env.sim is None or env.sim.max_insertion_force == 0.0
     kin = run_expert_episode(env, 9, max_steps=200, controller=ExpertController(**push_through))
     assert env.unwrapped.sim.max_insertion_force == 0.0
     assert kin["success"] and kin["target_branch"] == "lcca" and kin["max_push"] > 5.0, (kin["path_length"], kin["max_push"])
