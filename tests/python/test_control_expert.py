@@ -75,6 +75,21 @@ def test_expert_interface(cache_dir):
 
 # --------------------------------------------------------------------------- command lines
 
+
+def test_evalset_cli_passes_the_push_limit_and_the_expert_options(cache_dir, tmp_path, capsys):
+    from endoarch.cli.evalset import main
+    out = tmp_path / "kin.json"
+    rc = main(["--n", "1", "--out", str(out), "--arch-types", "I", "--seeds", "9", "--width-scale", "1", "1",
+               "--height-scale", "1", "1", "--target-branches", "lsa", "--max-draws", "1", "--seed", "0",
+               "--max-insertion-force", "0", "--push-through", "--quiet", "--cache-dir", str(cache_dir)])
+    assert rc == 0
+    m = json.loads(out.read_text())["metadata"]
+    assert m["env_kwargs"]["max_insertion_force"] == 0.0
+    assert m["expert_kwargs"] == {"jam_steps": 1000, "stuck_steps": 30}
+    capsys.readouterr()
+    assert main(["--n", "1", "--out", str(out), "--max-insertion-force", "-1", "--quiet"]) == 2
+    assert "max_insertion_force" in capsys.readouterr().err
+
 def test_play_writes_gif_and_png(cache_dir, tmp_path, capsys):
     from endoarch.cli.play import main
     for policy, name in (("random", "random.gif"), ("expert", "expert.png"), ("expert", "expert.gif")):

@@ -47,6 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="control steps the expert may take (default 143 = 19 s)")
     p.add_argument("--max-draws", type=_positive_int, default=None,
                    help="stop after this many draws (default 20 x n)")
+    p.add_argument("--max-insertion-force", type=float, default=None, metavar="N",
+                   help="the env's push limit (default 2 N; 0 = kinematic insertion, as the reference)")
+    p.add_argument("--push-through", action="store_true",
+                   help="the expert pushes through jams (jam_steps=1000, stuck_steps=30): with "
+                        "--max-insertion-force 0 it gets deeper into branches")
     p.add_argument("--cache-dir", default=None, help="mesh cache directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -69,9 +74,15 @@ def main(argv=None) -> int:
         print(f"endoarch-evalset: {e}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    es = make_evalset(dist, args.n, args.seed, max_steps=args.max_steps, progress=not args.quiet,
-                      max_draws=args.max_draws, target_branches=args.target_branches,
-                      cache_dir=args.cache_dir)
+    env_kwargs = {} if args.max_insertion_force is None else {"max_insertion_force": args.max_insertion_force}
+    expert_kwargs = {"jam_steps": 1000, "stuck_steps": 30} if args.push_through else {}
+    try:
+        es = make_evalset(dist, args.n, args.seed, max_steps=args.max_steps, progress=not args.quiet,
+                          max_draws=args.max_draws, target_branches=args.target_branches,
+                          env_kwargs=env_kwargs, expert_kwargs=expert_kwargs, cache_dir=args.cache_dir)
+    except ValueError as e:
+        print(f"endoarch-evalset: {e}", file=sys.stderr)
+        return 2
     es.save(args.out)
     m = es.metadata
     by_branch: dict[str, int] = {}

@@ -12,6 +12,8 @@ replays it deterministically, one entry per reset.
 
 from __future__ import annotations
 
+import functools
+
 import json
 import os
 from typing import Any, Iterator, NamedTuple, Sequence
@@ -176,7 +178,7 @@ def as_evalset(value) -> EvalSet:
 def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int = 1000, seed: int = 0,
                  max_steps: int = 143, progress: bool = True, *, env_kwargs: dict | None = None,
                  max_draws: int | None = None, target_branches: Sequence[str] | None = None,
-                 controller_factory=None, cache_dir=None) -> EvalSet:
+                 controller_factory=None, expert_kwargs: dict | None = None, cache_dir=None) -> EvalSet:
     """Draw geometry/target combinations and keep the ones the expert reaches.
 
     ``distribution``: a GeometryDistribution (or its dict; None = ``GeometryDistribution.paper()``).
@@ -189,7 +191,7 @@ def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int
     (the paper kept 76.3 % of random combinations).
 
     ``controller_factory``: ``() -> controller`` with ``reset(env)`` and ``act(env)`` (default:
-    :class:`endoarch.control.ExpertController`). ``progress``: a tqdm bar (on stderr).
+    :class:`endoarch.control.ExpertController` with ``expert_kwargs``, recorded in the metadata). ``progress``: a tqdm bar (on stderr).
     """
     from endoarch.envs.aortic_arch_nav import AorticArchNav
     if distribution is None:
@@ -205,7 +207,11 @@ def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int
     max_draws = 20 * int(n) if max_draws is None else int(max_draws)
     if controller_factory is None:
         from endoarch.control import ExpertController
-        controller_factory = ExpertController
+        expert_kwargs = dict(expert_kwargs or {})
+        ExpertController(**expert_kwargs)  # bad keywords fail here, before any drawing
+        controller_factory = functools.partial(ExpertController, **expert_kwargs)
+    elif expert_kwargs:
+        raise ValueError("expert_kwargs configure the default expert: not with controller_factory")
     kw = dict(env_kwargs or {})
     kw.setdefault("mode", "eval")
     kw["max_episode_steps"] = int(max_steps)
@@ -255,7 +261,8 @@ def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int
                      "drawn": drawn, "kept": len(kept),
                      "fraction_kept": len(kept) / drawn if drawn else 0.0,
                      "mean_steps_kept": float(np.mean(steps_kept)) if steps_kept else None,
-                     "selector": "endoarch.control.ExpertController"}
+                     "selector": "endoarch.control.ExpertController",
+                     "expert_kwargs": _plain(expert_kwargs) if expert_kwargs is not None else None}
     return kept
 
 
