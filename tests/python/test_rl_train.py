@@ -122,6 +122,11 @@ def test_presets_and_overrides():
         apply_overrides(cfg, ["embedder"])
     with pytest.raises(ValueError, match="neither a preset"):
         load_config("no-such-preset")
+    kin = apply_overrides(preset("quick"), ["max_insertion_force=0"])
+    assert kin.env_kwargs()["max_insertion_force"] == 0.0 and kin.eval_env_kwargs()["max_insertion_force"] == 0.0
+    assert preset("paper-lstm").env_kwargs()["max_insertion_force"] == 2.0
+    with pytest.raises(ValueError, match="max_insertion_force"):
+        apply_overrides(cfg, ["max_insertion_force=-1"])
 
 
 def test_gpu_preset_without_a_gpu_is_a_clear_error(tmp_path):

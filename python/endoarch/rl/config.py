@@ -32,6 +32,9 @@ class TrainConfig:
     """Restrict targets to these branches (None: every supra-aortic branch)."""
     friction: float = 0.1
     """Coulomb wall friction coefficient."""
+    max_insertion_force: float = 2.0
+    """Push limit at the insertion point (N); 0 = kinematic insertion, as the paper's simulator
+    (deep branch targets need 5-20 N: see ``AorticArchNav``)."""
     max_episode_steps: int = 150
     """Training episode length in control steps (paper: 150 = 20 s at 7.5 Hz)."""
     geometry_cache_size: int = 8
@@ -149,6 +152,8 @@ class TrainConfig:
             raise ValueError(f"hidden must be a non-empty list of layer widths, got {self.hidden!r}")
         if self.exploration_noise < 0 or self.grad_clip < 0:
             raise ValueError("exploration_noise and grad_clip must be >= 0")
+        if not float(self.max_insertion_force) >= 0:
+            raise ValueError(f"max_insertion_force must be >= 0 (0 = kinematic), got {self.max_insertion_force!r}")
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -169,7 +174,7 @@ class TrainConfig:
                 "width_scale": tuple(self.width_scale), "height_scale": tuple(self.height_scale),
                 "diameter_scale": float(self.diameter_scale),
                 "target_branches": self.target_branches, "friction": self.friction,
-                "mode": "train", "max_episode_steps": self.max_episode_steps}
+                "max_insertion_force": float(self.max_insertion_force), "mode": "train", "max_episode_steps": self.max_episode_steps}
 
     def eval_env_kwargs(self) -> dict[str, Any]:
         kw = self.env_kwargs()
