@@ -36,10 +36,10 @@ node positions tip first, inserted length, rotation, insertion force). Each cont
 
 Measured (simulator of this repository, default sim options, type I arches at scale 1, env seed
 = arch seed, 200 steps): arch seeds 0-19: 3/20 reached (all lsa; 55, 53 and 62 steps, within
-the eval sets' 143-step budget; 4/20 on the core before 2026-12-15); arch seeds 20-39: 4/20 (lsa 2/3, lcca 2/5, rcca 0/6, rsa 0/3, bct 0/3; 50-110 steps) against 2/20
-before: items 1, 2 and 6 take the wire past the lsa ostium to shallow lcca targets, where the
-previous version kept retracting at the lsa ostium. Far from the majority of targets the issue
-asks for.
+the eval sets' 143-step budget; 4/20 on the core before 2026-12-15); arch seeds 20-39: 4/20
+(lsa 2/3, lcca 2/5, rcca 0/6, rsa 0/3, bct 0/3; 50-110 steps) against 2/20 before: items 1, 2
+and 6 take the wire past the lsa ostium to shallow lcca targets, where the previous version
+kept retracting at the lsa ostium. Far from the majority of targets the issue asks for.
 
 What limits it (measured this way, ``bench/expert_reach.py``): the push. Past a branch's
 ostium the stiff shaft (0.89 mm, 80 GPa, behind a 15 mm soft tip) must itself bend into the

@@ -571,7 +571,6 @@ class AorticArchNav(gym.Env):
                                "target": self.target.copy(),
                                "last_action": self._last_action.copy(),
                                "inserted_length": float(self.sim.inserted_length),
-            "insertion_force": float(self.sim.insertion_force),
                                "rotation": float(self.sim.rotation)}
         return info
 

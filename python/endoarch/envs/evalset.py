@@ -13,7 +13,6 @@ replays it deterministically, one entry per reset.
 from __future__ import annotations
 
 import functools
-
 import json
 import os
 from typing import Any, Iterator, NamedTuple, Sequence
@@ -191,7 +190,8 @@ def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int
     (the paper kept 76.3 % of random combinations).
 
     ``controller_factory``: ``() -> controller`` with ``reset(env)`` and ``act(env)`` (default:
-    :class:`endoarch.control.ExpertController` with ``expert_kwargs``, recorded in the metadata). ``progress``: a tqdm bar (on stderr).
+    :class:`endoarch.control.ExpertController` with ``expert_kwargs``, recorded in the
+    metadata). ``progress``: a tqdm bar (on stderr).
     """
     from endoarch.envs.aortic_arch_nav import AorticArchNav
     if distribution is None:
@@ -205,8 +205,8 @@ def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int
     if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
         raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
     max_draws = 20 * int(n) if max_draws is None else int(max_draws)
+    from endoarch.control import ExpertController, run_expert_episode
     if controller_factory is None:
-        from endoarch.control import ExpertController
         expert_kwargs = dict(expert_kwargs or {})
         ExpertController(**expert_kwargs)  # bad keywords fail here, before any drawing
         controller_factory = functools.partial(ExpertController, **expert_kwargs)
@@ -243,7 +243,8 @@ def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int
             i = int(np.searchsorted(np.cumsum(sizes), k, side="right"))
             name = list(cands)[i]
             point = cands[name][k - int(sizes[:i].sum())].copy()
-            info = _run(env, controller_factory(), params, name, point)
+            info = run_expert_episode(env, options={"geometry": params, "target": (name, point)},
+                                      controller=controller_factory())
             if info["success"]:
                 kept.append(params, name, point)
                 steps_kept.append(int(info["steps"]))
@@ -264,13 +265,3 @@ def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int
                      "selector": "endoarch.control.ExpertController",
                      "expert_kwargs": _plain(expert_kwargs) if expert_kwargs is not None else None}
     return kept
-
-
-def _run(env, controller, geometry: dict, branch: str, point) -> dict:
-    env.reset(options={"geometry": geometry, "target": (branch, point)})
-    if hasattr(controller, "reset"):
-        controller.reset(env)
-    while True:
-        _, _, terminated, truncated, info = env.step(controller.act(env))
-        if terminated or truncated:
-            return info
