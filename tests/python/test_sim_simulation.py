@@ -176,20 +176,22 @@ class StatSum:
 
 
 def test_a_jammed_push_is_held_instead_of_failing():
-    """A recorded scenario (type I arch seed 1, forward-biased random commands from
-    default_rng(18)) in which a step fails even at the smallest bisection without
+    """A recorded scenario (type I arch seed 1, the 2 N hand limit, forward-biased random
+    commands from default_rng(49)) in which a step fails even at the smallest bisection without
     hold_when_stuck; with it the same step goes through holding the proximal end
     (step()["held_substeps"] > 0). Snap damping is off in both runs (it rescues such steps first;
     with it on the hold is rarely needed). If a core change makes the first run pass, refresh the
-    scenario."""
+    scenario. (Re-recorded 2026-12-17 on an AMD EPYC machine without AVX-512: the scenario of
+    default_rng(18), recorded on the Intel AVX-512 machine before, no longer failed there; the
+    libm and kernel paths a CPU selects can move such knife-edge steps.)"""
     from endoarch.envs import AorticArchNav
 
     def run(hold):
         env = AorticArchNav(arch_types=["I"], seeds=[1], width_scale=1.0, height_scale=1.0,
-                            max_episode_steps=80,
+                            max_episode_steps=80, max_insertion_force=2.0,  # recorded with the hand limit
                             sim_options={"hold_when_stuck": hold, "snap_damping_rate": 0.0})
-        env.reset(seed=18)
-        rng = np.random.default_rng(18)
+        env.reset(seed=49)
+        rng = np.random.default_rng(49)
         held = StatSum(env, "held_substeps")
         while True:
             _, _, term, trunc, info = env.step(np.array([rng.uniform(0.3, 1.0), rng.uniform(-1, 1)]))
@@ -197,9 +199,9 @@ def test_a_jammed_push_is_held_instead_of_failing():
                 return info, held.total
 
     info, _ = run(False)
-    assert "sim_error" in info and info["steps"] == 62
+    assert "sim_error" in info and info["steps"] == 57
     info, held = run(True)
-    assert info["steps"] > 62 and held > 0  # the failing step went through (a later one may fail)
+    assert info["steps"] > 57 and held > 0  # the failing step went through (a later one may fail)
 
 
 # A recorded scripted-expert episode (type I arch seed 4 at scale 1, env seed 4), run-length
@@ -224,6 +226,7 @@ def test_a_snapping_twisted_wire_is_damped_instead_of_failing():
 
     def run(rate):
         env = AorticArchNav(arch_types=["I"], seeds=[4], width_scale=1.0, height_scale=1.0, mode="eval",
+                            max_insertion_force=2.0,  # recorded with the hand limit
                             sim_options={"snap_damping_rate": rate})
         env.reset(seed=4)
         damped = StatSum(env, "damped_substeps")
