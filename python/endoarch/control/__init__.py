@@ -3,5 +3,6 @@ geometry and the simulated wire (used to select reachable evaluation episodes an
 baseline), and :func:`run_expert_episode`."""
 
 from .expert import ExpertController, run_expert_episode
+from .lookahead import LookaheadExpert, Manoeuvre, default_manoeuvres
 
-__all__ = ["ExpertController", "run_expert_episode"]
+__all__ = ["ExpertController", "LookaheadExpert", "Manoeuvre", "default_manoeuvres", "run_expert_episode"]

@@ -34,8 +34,8 @@ node positions tip first, inserted length, rotation, insertion force). Each cont
    path; each recovery offsets the aimed bend by the next of ``biases`` (deg), so that repeated
    tries come in at different angles.
 
-Measured (simulator of this repository, default sim options, type I arches at scale 1, env seed
-= arch seed, 200 steps): arch seeds 0-19: 3/20 reached (all lsa; 55, 53 and 62 steps, within
+Measured (simulator of this repository, the 2 N hand limit that was the env's default before
+2026-12-17, type I arches at scale 1, env seed = arch seed, 200 steps): arch seeds 0-19: 3/20 reached (all lsa; 55, 53 and 62 steps, within
 the eval sets' 143-step budget; 4/20 on the core before 2026-12-15); arch seeds 20-39: 4/20
 (lsa 2/3, lcca 2/5, rcca 0/6, rsa 0/3, bct 0/3; 50-110 steps) against 2/20 before: items 1, 2
 and 6 take the wire past the lsa ostium to shallow lcca targets, where the previous version
@@ -55,8 +55,8 @@ kinematically, with whatever force it takes; ``max_insertion_force=0`` does the 
 
 | type I, scale 1, 200 steps | seeds 0-19 | seeds 20-39 |
 |---|---|---|
-| default (2 N hand limit) | 3/20 (lsa 3/6) | 4/20 (lsa 2/3, lcca 2/5) |
-| kinematic insertion | 4/20 | 4/20 |
+| 2 N hand limit (``max_insertion_force=2``) | 3/20 (lsa 3/6) | 4/20 (lsa 2/3, lcca 2/5) |
+| kinematic insertion (the env's default since 2026-12-17) | 4/20 | 4/20 |
 | kinematic, ``jam_steps=1000, stuck_steps=30`` (push through jams) | 11/20 (lsa 6/6, lcca 2/6, rsa 2/5, rcca 1/2) | 9/20 (bct 2/3, lcca 3/5, lsa 2/3, rsa 1/3, rcca 1/6) |
 
 The episodes reached by pushing through took pushes of up to 18-19 N at the insertion point
@@ -65,6 +65,10 @@ paper, whose simulator reported no forces, could not show. Even so, 20/40 is not
 majority the issue asks for; what remains is mostly entering the bct (a U-turn from the arch)
 and choosing the rcca over the rsa at the bct's bifurcation. (2 of the 40 episodes ended in a
 simulation error: kinematic pushes of 5-10 N into a branch's wall.)
+
+:class:`endoarch.control.LookaheadExpert` (``lookahead.py``) keeps these rules and, where they
+get stuck, tries short manoeuvres on the simulation itself: 35/40 of the same episodes (29/40
+within 143 steps), the eval sets' selector.
 """
 
 from __future__ import annotations
@@ -86,6 +90,17 @@ def _at_arc(poly: np.ndarray, s: float, cum: np.ndarray | None = None) -> np.nda
     cum = _cumlen(poly) if cum is None else cum
     s = float(np.clip(s, 0.0, cum[-1]))
     return np.array([np.interp(s, cum, poly[:, k]) for k in range(3)])
+
+
+def env_of(controller, env_or_obs):
+    """The env a privileged controller acts on: ``act(env)``'s argument, or for ``act(obs)`` the
+    env it was constructed (or last called) with."""
+    env = env_or_obs if hasattr(env_or_obs, "unwrapped") else controller.env
+    if env is None:
+        name = type(controller).__name__
+        raise ValueError(f"{name}.act needs the env (act(env)), or construct it with {name}(env) "
+                         "to act on observations")
+    return env
 
 
 class ExpertController:
@@ -199,11 +214,7 @@ class ExpertController:
     # ------------------------------------------------------------------ control
     def act(self, env_or_obs=None) -> np.ndarray:
         """The action (translation, rotation) in [-1, 1] for the env's current state."""
-        env = env_or_obs if hasattr(env_or_obs, "unwrapped") else self.env
-        if env is None:
-            raise ValueError("ExpertController.act needs the env (act(env)), or construct it with "
-                             "ExpertController(env) to act on observations")
-        self.env = env
+        env = self.env = env_of(self, env_or_obs)
         e = env.unwrapped
         if e.sim is None or e.arch is None:
             raise RuntimeError("reset the env before asking the expert for an action")
