@@ -44,9 +44,11 @@ def test_the_push_limit_decides_whether_a_deep_lcca_target_is_reached(cache_dir)
     # insertion the expert reaches it in 93 steps at a 13 N push; with the 2 N hand limit the
     # wire prolapses into the aorta instead and the push stays below 2 N.
     push_through = dict(jam_steps=1000, stuck_steps=30)
-    hand = run_expert_episode(_env(cache_dir, 9), 9, max_steps=200, controller=ExpertController(**push_through))
+    hand_env = _env(cache_dir, 9, max_insertion_force=2.0)
+    hand = run_expert_episode(hand_env, 9, max_steps=200, controller=ExpertController(**push_through))
+    assert hand_env.unwrapped.sim.max_insertion_force == 2.0
     assert not hand["success"] and hand["max_push"] < 3.0, (hand["path_length"], hand["max_push"])
-    env = _env(cache_dir, 9, max_insertion_force=0.0)
+    env = _env(cache_dir, 9)  # the default: kinematic insertion
     kin = run_expert_episode(env, 9, max_steps=200, controller=ExpertController(**push_through))
     assert env.unwrapped.sim.max_insertion_force == 0.0
     assert kin["success"] and kin["target_branch"] == "lcca" and kin["max_push"] > 5.0, (kin["path_length"], kin["max_push"])
@@ -81,14 +83,18 @@ def test_evalset_cli_passes_the_push_limit_and_the_expert_options(cache_dir, tmp
     out = tmp_path / "kin.json"
     rc = main(["--n", "1", "--out", str(out), "--arch-types", "I", "--seeds", "9", "--width-scale", "1", "1",
                "--height-scale", "1", "1", "--target-branches", "lsa", "--max-draws", "1", "--seed", "0",
-               "--max-insertion-force", "0", "--push-through", "--quiet", "--cache-dir", str(cache_dir)])
+               "--max-insertion-force", "2", "--expert", "scripted", "--push-through", "--quiet",
+               "--cache-dir", str(cache_dir)])
     assert rc == 0
     m = json.loads(out.read_text())["metadata"]
-    assert m["env_kwargs"]["max_insertion_force"] == 0.0
+    assert m["env_kwargs"]["max_insertion_force"] == 2.0
     assert m["expert_kwargs"] == {"jam_steps": 1000, "stuck_steps": 30}
+    assert m["selector"] == "endoarch.control.ExpertController"
     capsys.readouterr()
     assert main(["--n", "1", "--out", str(out), "--max-insertion-force", "-1", "--quiet"]) == 2
     assert "max_insertion_force" in capsys.readouterr().err
+    assert main(["--n", "1", "--out", str(out), "--push-through", "--quiet"]) == 2  # lookahead: no
+    assert "--expert scripted" in capsys.readouterr().err
 
 def test_play_writes_gif_and_png(cache_dir, tmp_path, capsys):
     from endoarch.cli.play import main

@@ -2,10 +2,13 @@
 
 Draws combinations from a geometry distribution (default: the paper's training distribution,
 six arch types, all seeds, width/height scale 0.7-1.3, diameter scale 0.75) with a seeded
-generator and keeps those the scripted expert reaches within --max-steps control steps
-(143 = 19 s at 7.5 Hz; the paper kept 76.3 % of random combinations). Example:
+generator and keeps those the privileged expert reaches within --max-steps control steps
+(143 = 19 s at 7.5 Hz; the paper kept 76.3 % of random combinations). The expert: --expert
+lookahead (default; the scripted expert that tries short manoeuvres on the simulation where it
+gets stuck, about 20 s per draw on one core) or scripted (the rules alone, a few seconds).
+Example:
 
-    endoarch-evalset --n 1000 --out evalset.json
+    endoarch-evalset --n 1000 --workers 8 --out evalset.json
     endoarch-evalset --n 200 --arch-types I --seeds 0 1 2 3 --width-scale 1 1 --height-scale 1 1 \\
         --diameter-scale 1 --out typeI.json
 """
@@ -48,10 +51,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-draws", type=_positive_int, default=None,
                    help="stop after this many draws (default 20 x n)")
     p.add_argument("--max-insertion-force", type=float, default=None, metavar="N",
-                   help="the env's push limit (default 2 N; 0 = kinematic insertion, as the reference)")
+                   help="the env's push limit (default 0 = kinematic insertion, as the reference; "
+                        "2 = a hand's push)")
+    p.add_argument("--expert", choices=["lookahead", "scripted"], default="lookahead",
+                   help="the selecting expert (default lookahead)")
     p.add_argument("--push-through", action="store_true",
-                   help="the expert pushes through jams (jam_steps=1000, stuck_steps=30): with "
-                        "--max-insertion-force 0 it gets deeper into branches")
+                   help="the scripted expert pushes through jams (jam_steps=1000, stuck_steps=30), as "
+                        "the lookahead expert does by default")
+    p.add_argument("--workers", type=_positive_int, default=1,
+                   help="processes running the episodes (default 1; the set does not depend on it)")
     p.add_argument("--cache-dir", default=None, help="mesh cache directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -75,11 +83,16 @@ def main(argv=None) -> int:
         return 2
     t0 = time.perf_counter()
     env_kwargs = {} if args.max_insertion_force is None else {"max_insertion_force": args.max_insertion_force}
+    if args.push_through and args.expert != "scripted":
+        print("endoarch-evalset: --push-through goes with --expert scripted (the lookahead expert "
+              "pushes through jams already)", file=sys.stderr)
+        return 2
     expert_kwargs = {"jam_steps": 1000, "stuck_steps": 30} if args.push_through else {}
     try:
         es = make_evalset(dist, args.n, args.seed, max_steps=args.max_steps, progress=not args.quiet,
                           max_draws=args.max_draws, target_branches=args.target_branches,
-                          env_kwargs=env_kwargs, expert_kwargs=expert_kwargs, cache_dir=args.cache_dir)
+                          env_kwargs=env_kwargs, expert=args.expert, expert_kwargs=expert_kwargs,
+                          workers=args.workers, cache_dir=args.cache_dir)
     except ValueError as e:
         print(f"endoarch-evalset: {e}", file=sys.stderr)
         return 2
@@ -90,7 +103,7 @@ def main(argv=None) -> int:
         by_branch[e.target_branch] = by_branch.get(e.target_branch, 0) + 1
     print(f"wrote {args.out}: {m['kept']} entries ({', '.join(f'{k} {v}' for k, v in sorted(by_branch.items()))})")
     print(f"fraction kept: {m['kept']}/{m['drawn']} = {m['fraction_kept']:.3f} "
-          f"(expert within {args.max_steps} steps; the paper kept 0.763) in {time.perf_counter() - t0:.0f} s")
+          f"({args.expert} expert within {args.max_steps} steps; the paper kept 0.763) in {time.perf_counter() - t0:.0f} s")
     if m["kept"] < args.n:
         print(f"endoarch-evalset: only {m['kept']} of {args.n} kept after {m['drawn']} draws "
               f"(raise --max-draws)", file=sys.stderr)
