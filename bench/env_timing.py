@@ -38,7 +38,7 @@ def main() -> None:
 
     arch = env.arch
     sim = Simulation(env.wire_spec, env.sim.vessel, arch.insertion_point, arch.insertion_direction,
-                     friction=env.friction)
+                     friction=env.friction, max_insertion_force=env.max_insertion_force)
     sim_time = 0.0
     limits = np.array([env.max_translation_speed, env.max_rotation_speed])
     for a in actions:

@@ -124,7 +124,9 @@ def test_presets_and_overrides():
         load_config("no-such-preset")
     kin = apply_overrides(preset("quick"), ["max_insertion_force=0"])
     assert kin.env_kwargs()["max_insertion_force"] == 0.0 and kin.eval_env_kwargs()["max_insertion_force"] == 0.0
-    assert preset("paper-lstm").env_kwargs()["max_insertion_force"] == 2.0
+    assert preset("paper-lstm").env_kwargs()["max_insertion_force"] == 0.0  # the reference's kinematic insertion
+    hand = apply_overrides(preset("quick"), ["max_insertion_force=2"])
+    assert hand.env_kwargs()["max_insertion_force"] == hand.eval_env_kwargs()["max_insertion_force"] == 2.0
     with pytest.raises(ValueError, match="max_insertion_force"):
         apply_overrides(cfg, ["max_insertion_force=-1"])
 

@@ -204,15 +204,16 @@ class AorticArchNav(gym.Env):
     of the tracking points), ``target`` (3,) mm, ``last_action`` (2,) in [-1, 1],
     ``inserted_length`` mm and ``rotation`` rad.
 
-    **Push** (``max_insertion_force``, N, default 2): the force the hand can push with; a substep
-    whose advance would compress the wire at the insertion point beyond it is redone without
-    advancing (the wire slips). ``0`` drives the insertion kinematically, with whatever force
-    it takes, as the reference simulator (SOFA's interventional controller) does. The choice
-    decides how deep the paper's wire gets: past a branch's ostium its stiff shaft (0.89 mm,
-    80 GPa) must bend into the branch, and the push that takes is 5-20 N (measured with the
-    privileged expert, ``bench/expert_reach.py``), while at 2 N the wire prolapses into the
-    aorta and the tip falls back out, so targets deeper than ~20 mm past an ostium stay out of
-    reach.
+    **Push** (``max_insertion_force``, N, default 0): ``0`` drives the insertion kinematically,
+    with whatever force it takes, as the reference simulator (SOFA's interventional controller)
+    does: the paper's task. A positive value is the force a hand can push with: a substep whose
+    advance would compress the wire at the insertion point beyond it is redone without
+    advancing (the wire slips). The choice decides how deep the paper's wire gets: past a
+    branch's ostium its stiff shaft (0.89 mm, 80 GPa) must bend into the branch, and the push
+    that takes is 5-30 N (measured with the privileged experts, ``bench/expert_reach.py``),
+    while at 2 N the wire prolapses into the aorta and the tip falls back out, so targets
+    deeper than ~20 mm past an ostium stay out of reach. ``info["insertion_force"]`` and the
+    wall forces report what the kinematic insertion takes.
 
     **Geometry** (``geometry``): ``None`` (the paper's training distribution:
     ``GeometryDistribution.paper()``, six types, all seeds, width/height scale 0.7-1.3,
@@ -249,7 +250,7 @@ class AorticArchNav(gym.Env):
                  seeds: Sequence[int] | None = None, width_scale=None, height_scale=None,
                  diameter_scale=None, geometry_change_interval: int = 1,
                  target_branches: Sequence[str] | None = None, friction: float = 0.1,
-                 max_insertion_force: float = 2.0,
+                 max_insertion_force: float = 0.0,
                  control_frequency: float = 7.5, max_translation_speed: float = 40.0,
                  max_rotation_speed: float = 3.14, mode: str = "train",
                  max_episode_steps: int | None = None, target_threshold: float = 5.0,

@@ -32,9 +32,9 @@ class TrainConfig:
     """Restrict targets to these branches (None: every supra-aortic branch)."""
     friction: float = 0.1
     """Coulomb wall friction coefficient."""
-    max_insertion_force: float = 2.0
-    """Push limit at the insertion point (N); 0 = kinematic insertion, as the paper's simulator
-    (deep branch targets need 5-20 N: see ``AorticArchNav``)."""
+    max_insertion_force: float = 0.0
+    """Push limit at the insertion point (N); 0 (default) = kinematic insertion, as the paper's
+    simulator; 2 = a hand's push (deep branch targets need 5-30 N: see ``AorticArchNav``)."""
     max_episode_steps: int = 150
     """Training episode length in control steps (paper: 150 = 20 s at 7.5 Hz)."""
     geometry_cache_size: int = 8
