@@ -1,7 +1,7 @@
 """endoarch-eval: evaluate a trained controller on a fixed evaluation set.
 
     endoarch-eval runs/quick-.../best.pt                      # the run's own evaluation episodes
-    endoarch-eval best.pt --evalset evalset.json --baselines random expert
+    endoarch-eval best.pt --evalset evalset.json --baselines random expert lookahead
     endoarch-eval best.pt --episodes 200 --eval-max-steps 450 --out results/
 
 Prints a results table (overall and per target branch, like the paper's patient result),
@@ -17,13 +17,14 @@ import sys
 from pathlib import Path
 
 
-def _expert_factory():
+def _expert_factory(name: str = "ExpertController"):
     try:
-        from endoarch.control import ExpertController
-    except ImportError as e:
+        from endoarch import control
+        cls = getattr(control, name)
+    except (ImportError, AttributeError) as e:
         raise SystemExit(f"endoarch-eval: the expert controller is not available ({e})")
     # Built with its env, the expert has the controller interface: reset(), act(obs).
-    return lambda env: ExpertController(env)
+    return lambda env: cls(env)
 
 
 def main(argv=None) -> int:
@@ -35,8 +36,10 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=None, help="episodes (default: the run's eval_episodes "
                                                               "or the whole eval set)")
     p.add_argument("--eval-max-steps", type=int, default=None, help="episode length (default: the run's)")
-    p.add_argument("--baselines", nargs="*", default=[], choices=["random", "expert"],
-                   help="also evaluate these controllers on the same episodes")
+    p.add_argument("--baselines", nargs="*", default=[], choices=["random", "expert", "lookahead"],
+                   help="also evaluate these controllers on the same episodes (expert: the scripted "
+                        "privileged expert; lookahead: it with manoeuvres tried on the simulation, "
+                        "the eval sets' selector, ~20 s per episode)")
     p.add_argument("--out", default=None, help="output directory (default: next to the checkpoint)")
     p.add_argument("--trajectories", type=int, default=6, help="example trajectories in the PNG")
     args = p.parse_args(argv)
@@ -70,6 +73,8 @@ def main(argv=None) -> int:
         controllers["random"] = lambda env: RandomController(0)
     if "expert" in args.baselines:
         controllers["expert"] = _expert_factory()
+    if "lookahead" in args.baselines:
+        controllers["lookahead"] = _expert_factory("LookaheadExpert")
     results, examples = {}, None
     for name, factory in controllers.items():
         bar = tqdm(total=n, desc=name, unit="ep")

@@ -4,8 +4,9 @@
     endoarch-play --seed 3 --policy random --out run.png --arch-type I
     endoarch-play --seed 3 --policy runs/quick/best.pt --out run.mp4
 
---policy: ``random`` (uniform actions), ``expert`` (the privileged scripted controller) or the
-path of a training checkpoint / run directory (``endoarch.rl.load_policy``, deterministic).
+--policy: ``random`` (uniform actions), ``expert`` (the privileged scripted controller),
+``lookahead`` (it with manoeuvres tried on the simulation where it gets stuck) or the path
+of a training checkpoint / run directory (``endoarch.rl.load_policy``, deterministic).
 Frames are the env's fluoroscopy-style ``rgb_array`` renders. ``.gif`` is written with Pillow,
 ``.mp4`` with matplotlib's ffmpeg writer (needs ffmpeg on PATH), ``.png`` is the final frame
 with the tip's trajectory drawn over it and a strip of frames along the episode.
@@ -40,9 +41,9 @@ class _RandomPolicy:
 
 
 class _ExpertPolicy:
-    def __init__(self):
-        from endoarch.control import ExpertController
-        self.ctrl = ExpertController()
+    def __init__(self, name: str = "ExpertController"):
+        from endoarch import control
+        self.ctrl = getattr(control, name)()
 
     def reset(self, env):
         self.ctrl.reset(env)
@@ -54,7 +55,7 @@ class _ExpertPolicy:
 class _CheckpointPolicy:
     def __init__(self, path: str):
         if not os.path.exists(path):
-            raise PlayError(f"--policy {path!r}: not 'random', 'expert' or an existing checkpoint path")
+            raise PlayError(f"--policy {path!r}: not 'random', 'expert', 'lookahead' or an existing checkpoint path")
         try:
             from endoarch.rl import load_policy  # provided by the training package, imported lazily
         except ImportError as e:
@@ -77,6 +78,8 @@ def make_policy(name: str, seed: int):
         return _RandomPolicy(seed)
     if name == "expert":
         return _ExpertPolicy()
+    if name == "lookahead":
+        return _ExpertPolicy("LookaheadExpert")
     return _CheckpointPolicy(name)
 
 
@@ -167,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="endoarch-play", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seed", type=int, default=0, help="episode seed (geometry and target), default 0")
-    p.add_argument("--policy", default="expert", help="random, expert or a checkpoint path (default expert)")
+    p.add_argument("--policy", default="expert", help="random, expert, lookahead or a checkpoint path (default expert)")
     p.add_argument("--out", default="run.gif", help="output file: .gif, .mp4 or .png (default run.gif)")
     p.add_argument("--arch-type", nargs="+", default=None, metavar="TYPE",
                    help="arch type(s) to draw from (default: the paper's distribution)")
