@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     p.add_argument("--baselines", nargs="*", default=[], choices=["random", "expert", "lookahead"],
                    help="also evaluate these controllers on the same episodes (expert: the scripted "
                         "privileged expert; lookahead: it with manoeuvres tried on the simulation, "
-                        "the eval sets' selector, ~20 s per episode)")
+                        "the eval sets' selector, ~30 s per episode)")
     p.add_argument("--out", default=None, help="output directory (default: next to the checkpoint)")
     p.add_argument("--trajectories", type=int, default=6, help="example trajectories in the PNG")
     args = p.parse_args(argv)
