@@ -206,7 +206,7 @@ class LookaheadExpert:
                 tried += 1
                 tip = sim.tip_position
                 if np.linalg.norm(tip - e.target) <= e.target_threshold:
-                    L = -np.inf  # reached: nothing beats it but an earlier arrival
+                    L = -np.inf  # reached: this manoeuvre is played, the search ends
                 else:
                     L = e.arch.path_length(tip, e.target)
                 if L < best:
