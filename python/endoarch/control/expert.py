@@ -159,6 +159,13 @@ class ExpertController:
         self._target = None
         self.log: list[dict] = []
 
+    def resume(self) -> None:
+        """Steer on from the current state as after a recovery: forward, with fresh patience and
+        jam detection (for a controller that took over for a while, as LookaheadExpert does)."""
+        self._mode, self._count, self._slow, self._turn_count = "go", 0, 0, 0
+        self._best, self._since_best = np.inf, 0
+        self._prev_tip = self._prev_ins = None
+
     def _setup(self, e) -> None:
         """Per-episode geometry: branch of each centerline segment, the path's branches and
         junctions, every junction (for slowing down near them)."""

@@ -157,9 +157,8 @@ class LookaheadExpert:
         """Whether the env's simulation takes action ``a`` without a SimulationError (tried on
         a snapshot, then restored)."""
         start = e.sim.snapshot()
-        speed = np.clip(a, -1.0, 1.0) * e._action_scale
         try:
-            e.sim.step(float(speed[0]), float(speed[1]), duration=e._dt)
+            e.simulate_command(a)
             return True
         except SimulationError:
             return False
@@ -170,20 +169,14 @@ class LookaheadExpert:
         """Hand back to the base expert after a played manoeuvre, as after its own recovery."""
         if self.debug:
             self.log.append(dict(resumed=True, off=float(np.linalg.norm(e.sim.tip_position - self._predicted))))
-        self._resume_base(self.base)
+        self.base.resume()
         self.base._recoveries -= 1  # the base's retract was replaced: keep its bias sequence
-
-    @staticmethod
-    def _resume_base(b: ExpertController) -> None:
-        b._mode, b._count, b._slow, b._turn_count = "go", 0, 0, 0
-        b._best, b._since_best = np.inf, 0
-        b._prev_tip = b._prev_ins = None
 
     def _search(self, e) -> list[np.ndarray]:
         """Try every manoeuvre from the current state; the best one's actions up to its closest
         approach, or [] if none beats the base's best by ``min_gain``."""
         self._searches += 1
-        sim, scale, dt = e.sim, e._action_scale, e._dt
+        sim = e.sim
         start = sim.snapshot()
         reference = min(self.base._best, e.arch.path_length(sim.tip_position, e.target))
         best, best_plan, tried, winner = reference - self.min_gain, [], 0, None
@@ -195,12 +188,10 @@ class LookaheadExpert:
                     if follower is None:
                         follower = copy.copy(self.base)
                         follower.log = []
-                        self._resume_base(follower)
+                        follower.resume()
                     acts.append(np.asarray(follower.act(self.env), dtype=float))
-                a = acts[k]
-                speed = np.clip(a, -1.0, 1.0) * scale
                 try:
-                    sim.step(float(speed[0]), float(speed[1]), duration=dt)
+                    e.simulate_command(acts[k])
                 except SimulationError:
                     break
                 tried += 1

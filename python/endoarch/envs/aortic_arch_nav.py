@@ -493,15 +493,14 @@ class AorticArchNav(gym.Env):
         a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {action!r}")
-        speed = a * self._action_scale
         error = None
         try:
-            self.sim.step(float(speed[0]), float(speed[1]), duration=self._dt)
+            self.simulate_command(a)
         except SimulationError as e:  # the wire keeps the state of the start of this step
             error = str(e) or type(e).__name__
         self._steps += 1
         self._last_action = a
-        self._speed_sum += float(abs(speed[0]))
+        self._speed_sum += float(abs(a[0] * self._action_scale[0]))
         self._prev_2d, self._prev_3d = self._tracking_2d, self._tracking_3d
         reward = STEP_COST
         if error is None:
@@ -531,6 +530,14 @@ class AorticArchNav(gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._observation(), float(reward), terminated, truncated, info
+
+    def simulate_command(self, action) -> None:
+        """Advance the simulation one control step under ``action`` (in [-1, 1]^2, scaled to the
+        speed limits) exactly as :meth:`step` does, without the episode's bookkeeping: for
+        look-ahead controllers that try commands between ``sim.snapshot()`` and
+        ``sim.restore()``. Raises SimulationError when the step fails."""
+        speed = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0) * self._action_scale
+        self.sim.step(float(speed[0]), float(speed[1]), duration=self._dt)
 
     def _vessel_end(self) -> str | None:
         """The branch whose open end the tip sits at, or None (see the class docstring)."""
