@@ -51,13 +51,16 @@ def main() -> None:
     parser.add_argument("--snap-damping-rate", type=float, default=1e4, help="1/s, 0 = off (Simulation option)")
     parser.add_argument("--max-insertion-force", type=float, default=2.0,
                         help="N (Simulation option, default 2); 0 = kinematic insertion, the environment's default")
+    parser.add_argument("--no-wall-curvature", action="store_true",
+                        help="tangent planes only (the wall expansion before the curvature term)")
     args = parser.parse_args()
 
     arch = reference_tube() if args.scenario == "tube" else AorticArch.generate(args.arch, args.seed)
     t0 = time.perf_counter()
     sim = Simulation(WireSpec.jtip_paper(), arch.lumen_mesh(), arch.insertion_point, arch.insertion_direction,
                      substeps=args.substeps, newton_tolerance=args.newton_tolerance,
-                     snap_damping_rate=args.snap_damping_rate, max_insertion_force=args.max_insertion_force)
+                     snap_damping_rate=args.snap_damping_rate, max_insertion_force=args.max_insertion_force,
+                     wall_curvature=not args.no_wall_curvature)
     setup = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     while sim.inserted_length < 150.0:  # insert 150 mm first
@@ -90,6 +93,7 @@ def main() -> None:
         "substeps": args.substeps,
         "snap_damping_rate": args.snap_damping_rate,
         "max_insertion_force": args.max_insertion_force,
+        "wall_curvature": not args.no_wall_curvature,
         "newton_tolerance": args.newton_tolerance,
         "setup_seconds": round(setup, 2),
         "median_ms_per_step": round(float(np.median(totals)) * 1e3, 3),

@@ -35,8 +35,10 @@ void bind_simulation(py::module_& m) {
                        double friction, int substeps, double max_translation_speed, double max_rotation_speed,
                        double tip_element_length, double shaft_element_length, double damping_rate,
                        double normal_stiffness, int max_newton_iterations, double newton_tolerance, bool kinematic_twist,
-                       double max_insertion_force, bool hold_when_stuck, double snap_damping_rate) {
+                       double max_insertion_force, bool hold_when_stuck, double snap_damping_rate,
+                       double wall_curvature_range) {
              SimulationOptions o;
+             o.contact.curvature_range = wall_curvature_range;
              o.hold_when_stuck = hold_when_stuck;
              o.snap_damping_rate = snap_damping_rate;
              o.substeps = substeps;
@@ -66,7 +68,7 @@ void bind_simulation(py::module_& m) {
            py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e4, py::arg("max_newton_iterations") = 40,
            py::arg("newton_tolerance") = 1e-7, py::arg("kinematic_twist") = false,
            py::arg("max_insertion_force") = 2.0, py::arg("hold_when_stuck") = true, py::arg("snap_damping_rate") = 1e4,
-           py::keep_alive<1, 3>())
+           py::arg("wall_curvature_range") = 1e-3, py::keep_alive<1, 3>())
       .def("snapshot", &Simulation::snapshot, "The full state; restore() returns to it exactly.")
       .def("restore", &Simulation::restore, py::arg("snapshot"))
       .def("reset", &Simulation::reset, py::arg("inserted_length") = 0.0, py::arg("rotation") = 0.0)

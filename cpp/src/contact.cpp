@@ -2,6 +2,7 @@
 
 #include "endoarch/vessel.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -18,6 +19,14 @@ WallSample PlaneWall::sample(const Vec3& p) const { return {normal_.dot(p - orig
 
 VesselWall::VesselWall(std::shared_ptr<const VesselSdf> sdf, bool exact) : sdf_(std::move(sdf)), exact_(exact) {
   if (!sdf_) throw std::invalid_argument("vessel wall: distance field is null");
+  const VesselMeshData& mesh = sdf_->mesh()->data();
+  std::vector<double> edges;
+  edges.reserve(3 * mesh.faces.rows());
+  for (Eigen::Index f = 0; f < mesh.faces.rows(); ++f)
+    for (int j = 0; j < 3; ++j)
+      edges.push_back((mesh.vertices.row(mesh.faces(f, j)) - mesh.vertices.row(mesh.faces(f, (j + 1) % 3))).norm());
+  std::nth_element(edges.begin(), edges.begin() + edges.size() / 2, edges.end());
+  curvature_step_ = std::clamp(edges[edges.size() / 2], sdf_->spacing(), 4.0 * sdf_->spacing());
 }
 
 WallSample VesselWall::sample(const Vec3& p) const {
@@ -34,6 +43,23 @@ WallSample VesselWall::sample(const Vec3& p) const {
 
 double VesselWall::outside_reach() const { return sdf_->band_outside(); }
 
+Mat3 Wall::curvature(const Vec3& p, const Vec3& n) const {
+  // dn/dp by central differences (n = grad d / |grad d| and |grad d| = 1 for a distance, so this
+  // is the Hessian of d up to the sampling), symmetrised and projected on the tangent plane.
+  const double h = curvature_step();
+  Mat3 k;
+  for (int j = 0; j < 3; ++j) {
+    const WallSample a = sample(p + h * Vec3::Unit(j)), b = sample(p - h * Vec3::Unit(j));
+    if (!a.valid || !b.valid) return Mat3::Zero();
+    k.col(j) = (a.normal - b.normal) / (2.0 * h);
+  }
+  const Mat3 pt = Mat3::Identity() - n * n.transpose();
+  k = pt * (0.5 * (k + k.transpose())) * pt;
+  const double size = k.norm();  // Frobenius: bounds every eigenvalue
+  if (size > kMaxWallCurvature) k *= kMaxWallCurvature / size;
+  return k;
+}
+
 bool VesselWall::far_outside(const Vec3& p) const {
   const DistanceSample s = sdf_->sample(p);
   return !s.in_band && s.value < 0.0;
@@ -49,6 +75,9 @@ void ContactParams::validate() const {
   positive(normal_stiffness, "normal_stiffness");
   positive(tangential_stiffness, "tangential_stiffness");
   positive(alarm_distance, "alarm_distance");
+  if (!(std::isfinite(curvature_range) && curvature_range >= 0.0))
+    throw std::invalid_argument("curvature_range must be a finite number >= 0, got " + std::to_string(curvature_range));
+
 }
 
 std::vector<CollisionPoint> collision_points(const RodModel& model, double tip_length,

@@ -242,17 +242,28 @@ Vec3 RodSystem::collision_point_position(int k) const {
   return (1.0 - c.t) * state_.position[c.element] + c.t * state_.position[c.element + 1];
 }
 
-namespace {
-// The wall sample w taken at p as a point's linearisation. lin_point is kept even without a wall
-// within reach: it is also the reference of follow_contacts' motion test.
-void set_linearisation(ContactState& st, const Vec3& p, const WallSample& w) {
+// The wall sample w taken at p as point k's expansion (contact.hpp). lin_point is kept even
+// without a wall within reach: it is also the reference of follow_contacts' motion test.
+void RodSystem::set_linearisation(size_t k, const Vec3& p, const WallSample& w) {
+  ContactState& st = contact_[k];
   st.lin_point = p;
   st.lin_valid = w.valid;
   if (!w.valid) return;
   st.lin_normal = w.normal;
   st.lin_distance = w.distance;
+  // only near the wall: the curvature takes six more samples
+  if (contact_params_.curvature_range > 0.0 && w.distance - points_[k].radius < contact_params_.curvature_range)
+    st.lin_curvature = wall_->curvature(p, w.normal);
+  else st.lin_curvature.setZero();
 }
-}  // namespace
+
+double RodSystem::expanded_gap(size_t k, const Vec3& p, Vec3* gradient) const {
+  const ContactState& st = contact_[k];
+  const Vec3 d = p - st.lin_point;
+  const Vec3 kd = st.lin_curvature * d;
+  if (gradient) *gradient = st.lin_normal + kd;
+  return st.lin_distance + st.lin_normal.dot(d) + 0.5 * d.dot(kd) - points_[k].radius;
+}
 
 int RodSystem::linearise_contacts() {
   int escaped = 0;
@@ -262,8 +273,8 @@ int RodSystem::linearise_contacts() {
     if (!point_in_contact_range(k)) continue;
     const Vec3 p = collision_point_position(static_cast<int>(k));
     const WallSample w = wall_->sample(p);
-    set_linearisation(st, p, w);
-    if (!w.valid && w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band
+    set_linearisation(k, p, w);
+    if (!w.valid && w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band  // outside the mesh, beyond the band
   }
   return escaped;
 }
@@ -283,7 +294,7 @@ int RodSystem::follow_contacts() {
     const WallSample w = wall_->sample(p);
     // invalid: far inside (no wall within reach) or escaped (caught by the final check)
     changed += (w.valid || st.lin_valid) ? 1 : 0;
-    set_linearisation(st, p, w);
+    set_linearisation(k, p, w);
   }
   return changed;
 }
@@ -302,12 +313,15 @@ int RodSystem::relinearise_missed(double penetration_tolerance, int& escaped) {
     const WallSample w = wall_->sample(p);
     const double gap = w.distance - points_[k].radius;
     const bool out = !w.valid && w.distance < 0.0;
+    // (A point through the wall that its expansion places there too is pressed in by the penalty
+    // within the substep, not misdescribed: a new expansion at the same place would change nothing.)
     if (!(out || (!st.lin_valid && w.valid && gap < contact_params_.alarm_distance) ||
-          (st.lin_valid && w.valid && gap < -penetration_tolerance)))
+          (st.lin_valid && w.valid && gap < -penetration_tolerance &&
+           expanded_gap(k, p, nullptr) - gap > penetration_tolerance)))
       continue;
     ++missed;
     escaped += out ? 1 : 0;
-    set_linearisation(st, p, w);
+    set_linearisation(k, p, w);
   }
   return missed;
 }
@@ -350,13 +364,14 @@ double RodSystem::contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess
   const double kn = contact_params_.normal_stiffness;
   const Vec3& n = st.lin_normal;
   double energy = 0.0;
-  // Normal: max(0, lambda - k_n g)^2 / (2 k_n) with the linearised gap.
-  const double gap = st.lin_distance + n.dot(p - st.lin_point) - c.radius;
+  // Normal: max(0, lambda - k_n g)^2 / (2 k_n) with the expanded gap.
+  Vec3 dg;
+  const double gap = expanded_gap(static_cast<size_t>(k), p, &dg);
   const double fn = std::max(0.0, st.multiplier - kn * gap);
   if (fn > 0.0) {
     energy += 0.5 * fn * fn / kn;
-    if (grad) *grad -= fn * n;
-    if (hess) *hess += kn * n * n.transpose();
+    if (grad) *grad -= fn * dg;
+    if (hess) *hess += kn * dg * dg.transpose() - fn * st.lin_curvature;
   }
   // Friction with the lagged normal force of the previous step.
   const double mu_fn = contact_params_.friction * st.normal_force;
@@ -397,8 +412,7 @@ void RodSystem::update_contact_state(bool move_anchors) {
     st.normal = st.lin_valid ? st.lin_normal : w.normal;
     double fn = 0.0;
     if (st.lin_valid) {
-      const double lin_gap = st.lin_distance + st.lin_normal.dot(p - st.lin_point) - points_[k].radius;
-      fn = std::max(0.0, st.multiplier - kn * lin_gap);
+      fn = std::max(0.0, st.multiplier - kn * expanded_gap(k, p, nullptr));
     }
     st.multiplier = fn;
     st.normal_force = fn;

@@ -187,3 +187,100 @@ TEST(Contact, Case5BucklingAgainstAWall) {
   // With enough friction the tip sticks (pinned): clamped-pinned buckling at 20.19 EI / L^2 = 3.73 N.
   EXPECT_NEAR(buckling_force(1.0, 2e-3), 20.19 * kEI / 0.01, 0.03 * 3.73);
 }
+
+namespace {
+
+// Inside of a straight tube along z (radius rt): exact signed distance rt - rho.
+class TubeWall : public Wall {
+ public:
+  explicit TubeWall(double rt) : rt_(rt) {}
+  WallSample sample(const Vec3& p) const override {
+    const double rho = std::hypot(p.x(), p.y());
+    return {rt_ - rho, rho > 0 ? Vec3(-p.x() / rho, -p.y() / rho, 0) : Vec3::UnitX(), true};
+  }
+
+ private:
+  double rt_;
+};
+
+}  // namespace
+
+TEST(Contact, WallCurvatureOfATubeIsItsShapeOperator) {
+  // Inside a tube the distance rt - rho has the Hessian -(1/rho) e_theta e_theta^T: concave around
+  // the lumen, flat along the axis and across the wall. Central differences of the normals over
+  // h = 1 mm at rho = 8 mm: within 1%.
+  struct CoarseTube : TubeWall {
+    CoarseTube() : TubeWall(10e-3) {}
+    double curvature_step() const override { return 1e-3; }
+  } const tube;
+  const Vec3 p(8e-3 / std::sqrt(2.0), 8e-3 / std::sqrt(2.0), 0.3e-3);
+  const WallSample w = tube.sample(p);
+  const Mat3 k = tube.curvature(p, w.normal);
+  const Vec3 e_theta = Vec3(-1, 1, 0).normalized();
+  EXPECT_NEAR(e_theta.dot(k * e_theta), -1.0 / 8e-3, 0.01 / 8e-3);
+  EXPECT_LT((k * w.normal).norm(), 1e-9);             // nothing across the wall
+  EXPECT_LT((k * Vec3::UnitZ()).norm(), 1e-9);       // nor along the axis
+  EXPECT_LT((k - k.transpose()).norm(), 1e-12);
+  // A lumen tighter than the bound's radius (0.5 mm) is rounded to it.
+  const TubeWall thin(0.3e-3);
+  const Vec3 q(0.2e-3, 0, 0);
+  const Mat3 kt = thin.curvature(q, thin.sample(q).normal);
+  EXPECT_NEAR(kt.norm(), Wall::kMaxWallCurvature, 1e-6 * Wall::kMaxWallCurvature);
+  // A plane has none.
+  const PlaneWall plane(Vec3::Zero(), Vec3(0, 1, 1));
+  EXPECT_EQ(plane.curvature(p, Vec3(0, 1, 1).normalized()).norm(), 0.0);
+}
+
+TEST(Contact, CurvedWallContactHessianMatchesTheGradient) {
+  // A wire pressed onto the inside of a 2 mm tube, with friction: after a few steps its contacts
+  // have multipliers, anchors and second-order wall expansions. The assembled Hessian must be the
+  // derivative of the assembled gradient (central differences of the translations), the
+  // expansions must carry the tube's curvature, and the curvature term must be in the Hessian.
+  const double r = 0.445e-3, rt = 2e-3;
+  RodSystem rod(build_rod_model(WireSpec::straight_sample(0.02), 10));
+  RodState s = rod.state();
+  // straight, leaning across the lumen from its clamp: the far end starts 0.1 mm into the wall
+  const Vec3 axis = Vec3(0.655e-3, 0, 0.02).normalized();
+  for (int i = 0; i <= 10; ++i) {
+    s.position[i] = Vec3(1.0e-3, 0.2e-3, 0) + rod.model().abscissa[i] * axis;
+    s.orientation[i] = Quat::FromTwoVectors(Vec3::UnitX(), axis);
+  }
+  rod.set_state(s);
+  rod.clamp(0, Pose{s.position[0], s.orientation[0]});
+  rod.set_wall(std::make_shared<TubeWall>(rt), ContactParams{}, collision_points(rod.model(), 0.0, 1e-3, 1e-3));
+  for (int k = 0; k < 3; ++k) ASSERT_TRUE(rod.step(1e-3).ok());
+  int pressed = 0;
+  for (size_t k = 0; k < rod.contact_states().size(); ++k) {
+    const ContactState& c = rod.contact_states()[k];
+    if (!(c.multiplier > 0.0 && c.lin_valid)) continue;
+    ++pressed;
+    const double rho = std::hypot(c.lin_point.x(), c.lin_point.y());
+    const Vec3 e_theta = Vec3(-c.lin_point.y(), c.lin_point.x(), 0) / rho;
+    EXPECT_NEAR(e_theta.dot(c.lin_curvature * e_theta), -1.0 / rho, 0.15 / rho) << "point " << k;
+  }
+  ASSERT_GE(pressed, 1);
+  const Eigen::MatrixXd h = rod.dense_hessian(0.0);
+  const RodState base = rod.state();
+  double worst = 0.0, scale = 0.0;
+  const double eps = 1e-9;
+  for (int i = 1; i <= 10; ++i)
+    for (int c = 0; c < 3; ++c) {
+      RodState plus = base, minus = base;
+      plus.position[i](c) += eps;
+      minus.position[i](c) -= eps;
+      rod.set_state(plus);
+      const Eigen::VectorXd gp = rod.dense_gradient(0.0);
+      rod.set_state(minus);
+      const Eigen::VectorXd gm = rod.dense_gradient(0.0);
+      const Eigen::VectorXd col = (gp - gm) / (2 * eps);
+      worst = std::max(worst, (h.col(6 * i + c) - col).cwiseAbs().maxCoeff());
+      scale = std::max(scale, h.col(6 * i + c).cwiseAbs().maxCoeff());
+    }
+  EXPECT_LT(worst, 1e-6 * scale);
+  // The same state and contacts with tangent planes only.
+  std::vector<ContactState> planes = rod.contact_states();
+  for (auto& c : planes) c.lin_curvature.setZero();
+  rod.restore_state(base, planes);
+  const Eigen::MatrixXd h_plane = rod.dense_hessian(0.0);
+  EXPECT_GT((h - h_plane).cwiseAbs().maxCoeff(), 100.0 * worst);
+}

@@ -39,17 +39,17 @@ def test_expert_reaches_most_verified_targets(cache_dir):
 
 
 def test_the_push_limit_decides_whether_a_deep_lcca_target_is_reached(cache_dir):
-    # Arch seed 9's target lies in the lcca, 25-30 mm past its ostium: the stiff shaft must bend
-    # into the branch. Recorded (bench/expert_reach.py): pushing through jams with a kinematic
-    # insertion the expert reaches it in 93 steps at a 13 N push; with the 2 N hand limit the
-    # wire prolapses into the aorta instead and the push stays below 2 N.
+    # Arch seed 6's target lies in the lcca: the stiff shaft must bend into the branch. Recorded
+    # (2026-12-17, the curved wall expansion): pushing through jams with a kinematic insertion
+    # the expert reaches it in 95 steps at an 18 N push; with the 2 N hand limit it ends 26 mm
+    # short, the push staying below 2 N. (Before that core change arch seed 9 showed the same.)
     push_through = dict(jam_steps=1000, stuck_steps=30)
-    hand_env = _env(cache_dir, 9, max_insertion_force=2.0)
-    hand = run_expert_episode(hand_env, 9, max_steps=200, controller=ExpertController(**push_through))
+    hand_env = _env(cache_dir, 6, max_insertion_force=2.0)
+    hand = run_expert_episode(hand_env, 6, max_steps=200, controller=ExpertController(**push_through))
     assert hand_env.unwrapped.sim.max_insertion_force == 2.0
     assert not hand["success"] and hand["max_push"] < 3.0, (hand["path_length"], hand["max_push"])
-    env = _env(cache_dir, 9)  # the default: kinematic insertion
-    kin = run_expert_episode(env, 9, max_steps=200, controller=ExpertController(**push_through))
+    env = _env(cache_dir, 6)  # the default: kinematic insertion
+    kin = run_expert_episode(env, 6, max_steps=200, controller=ExpertController(**push_through))
     assert env.unwrapped.sim.max_insertion_force == 0.0
     assert kin["success"] and kin["target_branch"] == "lcca" and kin["max_push"] > 5.0, (kin["path_length"], kin["max_push"])
 
@@ -118,11 +118,12 @@ def test_play_reports_bad_arguments(tmp_path, capsys):
 
 
 def test_evalset_cli_writes_json_and_reports_fraction(cache_dir, tmp_path, capsys):
+    # the scripted expert keeps the set, so the scripted expert replays it
     from endoarch.cli.evalset import main
     out = tmp_path / "es.json"
     rc = main(["--n", "3", "--out", str(out), "--arch-types", "I", "--seeds", "1", "7",
                "--width-scale", "1", "1", "--height-scale", "1", "1", "--diameter-scale", "1",
-               "--target-branches", "lsa", "--max-draws", "6", "--seed", "0", "--quiet",
+               "--target-branches", "lsa", "--max-draws", "6", "--seed", "0", "--quiet", "--expert", "scripted",
                "--cache-dir", str(cache_dir)])
     assert rc == 0
     text = capsys.readouterr().out

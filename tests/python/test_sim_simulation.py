@@ -177,21 +177,22 @@ class StatSum:
 
 def test_a_jammed_push_is_held_instead_of_failing():
     """A recorded scenario (type I arch seed 1, the 2 N hand limit, forward-biased random
-    commands from default_rng(49)) in which a step fails even at the smallest bisection without
+    commands from default_rng(44)) in which a step fails even at the smallest bisection without
     hold_when_stuck; with it the same step goes through holding the proximal end
     (step()["held_substeps"] > 0). Snap damping is off in both runs (it rescues such steps first;
     with it on the hold is rarely needed). If a core change makes the first run pass, refresh the
-    scenario. (Re-recorded 2026-12-17 on an AMD EPYC machine without AVX-512: the scenario of
-    default_rng(18), recorded on the Intel AVX-512 machine before, no longer failed there; the
-    libm and kernel paths a CPU selects can move such knife-edge steps.)"""
+    scenario. (Re-recorded 2026-12-17: on the AMD EPYC machine without AVX-512, where the
+    default_rng(18) scenario of the Intel AVX-512 machine no longer failed; then again for the
+    curved wall expansion, which got the default_rng(49) scenario through. The libm and kernel
+    paths a CPU selects can move such knife-edge steps.)"""
     from endoarch.envs import AorticArchNav
 
     def run(hold):
         env = AorticArchNav(arch_types=["I"], seeds=[1], width_scale=1.0, height_scale=1.0,
                             max_episode_steps=80, max_insertion_force=2.0,  # recorded with the hand limit
                             sim_options={"hold_when_stuck": hold, "snap_damping_rate": 0.0})
-        env.reset(seed=49)
-        rng = np.random.default_rng(49)
+        env.reset(seed=44)
+        rng = np.random.default_rng(44)
         held = StatSum(env, "held_substeps")
         while True:
             _, _, term, trunc, info = env.step(np.array([rng.uniform(0.3, 1.0), rng.uniform(-1, 1)]))
@@ -199,34 +200,36 @@ def test_a_jammed_push_is_held_instead_of_failing():
                 return info, held.total
 
     info, _ = run(False)
-    assert "sim_error" in info and info["steps"] == 57
+    assert "sim_error" in info and info["steps"] == 62
     info, held = run(True)
-    assert info["steps"] > 57 and held > 0  # the failing step went through (a later one may fail)
+    assert info["steps"] > 62 and held > 0  # the failing step went through (a later one may fail)
 
 
-# A recorded scripted-expert episode (type I arch seed 4 at scale 1, env seed 4), run-length
-# encoded as (repeats, translation, rotation): the wire is pushed over the arch, then twisted in
-# place for 13 steps until its loaded J-tip whips round.
-TWIST_SNAP = [[5, 1.0, 0.0], [1, 0.3, -1.0], [1, 1.0, 0.0], [1, 0.3, -1.0], [1, 1.0, 0.0], [1, 0.3, -1.0],
-              [1, 1.0, 0.0], [1, 0.3, -1.0], [1, 1.0, 0.23], [1, 1.0, 0.0], [1, 1.0, 0.04], [1, 1.0, 0.03],
-              [1, 1.0, 0.02], [1, 1.0, 0.0], [1, 1.0, 0.02], [1, 1.0, 0.01], [1, 1.0, -0.04], [1, 1.0, -0.13],
-              [1, 1.0, -0.33], [2, 1.0, 0.0], [3, 0.3, -1.0], [1, 1.0, -0.88], [1, 1.0, -0.45], [1, 1.0, -0.23],
-              [1, 1.0, -0.12], [1, 1.0, 0.07], [1, 1.0, -0.03], [1, 1.0, -0.01], [1, 1.0, -0.02], [1, 1.0, -0.07],
-              [1, 0.6, -0.16], [2, 0.6, -0.11], [1, 0.6, -0.04], [2, 0.6, -0.05], [2, 0.6, -0.09], [13, 0.0, -0.6]]
+def twist_and_push_commands(seed, n):
+    """Random command runs (1-7 repeats each) of a push at full, 60% or no speed with a twist:
+    a wire twisted while pushed into the arch, the load under which a J-tip whips round."""
+    rng = np.random.default_rng(seed)
+    commands = []
+    while len(commands) < n:
+        repeats = int(rng.integers(1, 8))
+        commands += [np.array([rng.choice([1.0, 0.6, 0.0]), rng.uniform(-1, 1)])] * repeats
+    return commands[:n]
 
 
 def test_a_snapping_twisted_wire_is_damped_instead_of_failing():
-    """Without snap damping the last twist step fails (Newton finds no equilibrium near the
-    whipping wire, at any bisection, and holding the proximal end does not help since the wire
-    snaps by itself); with it (the default) the step goes through with damped substeps. If a
-    core change makes the first run pass, refresh the scenario."""
+    """A recorded scenario (type I arch seed 4 at scale 1, env seed 4, twist_and_push_commands(16)):
+    without snap damping the 76th step fails at every bisection (the snapping wire has no
+    equilibrium near its start, and the iterates throw a collision point through the wall);
+    with it (the default) the step goes through with damped substeps. If a core change makes the
+    first run pass, refresh the scenario. (Re-recorded 2026-12-17 for the curved wall expansion,
+    which got the scripted-expert twist scenario of before through without damping.)"""
     from endoarch.envs import AorticArchNav
 
-    actions = [np.array(a[1:]) for a in TWIST_SNAP for _ in range(a[0])]
+    actions = twist_and_push_commands(16, 76)
 
     def run(rate):
         env = AorticArchNav(arch_types=["I"], seeds=[4], width_scale=1.0, height_scale=1.0, mode="eval",
-                            max_insertion_force=2.0,  # recorded with the hand limit
+                            max_insertion_force=2.0, max_episode_steps=len(actions),
                             sim_options={"snap_damping_rate": rate})
         env.reset(seed=4)
         damped = StatSum(env, "damped_substeps")
@@ -237,9 +240,10 @@ def test_a_snapping_twisted_wire_is_damped_instead_of_failing():
         return info, damped.total
 
     info, _ = run(0.0)
-    assert info["steps"] == len(actions) and "Newton did not converge" in info.get("sim_error", "")
+    assert info["steps"] == len(actions) and "through the vessel wall" in info.get("sim_error", "")
     info, damped = run(1e4)
     assert "sim_error" not in info and info["steps"] == len(actions) and damped > 0
+
 
 def test_negative_snap_damping_is_rejected(arch_vessel):
     with pytest.raises(ValueError, match="snap_damping_rate"):

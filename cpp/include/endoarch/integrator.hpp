@@ -155,6 +155,10 @@ class RodSystem {
   // Contact potential of one point at position p (gradient and Hessian w.r.t. p when asked).
   double contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const;
   void update_contact_state(bool move_anchors);
+  // Point k's wall expansion (contact.hpp) from the sample w at p, and its gap at p (with the
+  // gap's gradient when asked).
+  void set_linearisation(size_t k, const Vec3& p, const WallSample& w);
+  double expanded_gap(size_t k, const Vec3& p, Vec3* gradient) const;
   // Sample the wall at the current collision points (start of a substep / contact round).
   // Returns the number of points outside the lumen beyond the distance field's reach.
   int linearise_contacts();

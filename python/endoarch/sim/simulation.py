@@ -63,7 +63,7 @@ class Simulation:
                  damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
                  newton_tolerance: float = 1e-7, contact_stiffness: float = 1e4,
                  kinematic_twist: bool = False, max_insertion_force: float = 2.0,
-                 hold_when_stuck: bool = True, snap_damping_rate: float = 1e4):
+                 hold_when_stuck: bool = True, snap_damping_rate: float = 1e4, wall_curvature: bool = True):
         for name, value in (("friction", friction), ("max_translation_speed", max_translation_speed),
                             ("max_rotation_speed", max_rotation_speed), ("sdf_spacing", sdf_spacing)):
             if not np.isfinite(value) or value < 0 or (value == 0 and name != "friction"):
@@ -92,7 +92,7 @@ class Simulation:
             max_newton_iterations=int(max_newton_iterations), newton_tolerance=float(newton_tolerance),
             normal_stiffness=float(contact_stiffness), kinematic_twist=bool(kinematic_twist),
             max_insertion_force=float(max_insertion_force), hold_when_stuck=bool(hold_when_stuck),
-            snap_damping_rate=float(snap_damping_rate))
+            snap_damping_rate=float(snap_damping_rate), wall_curvature_range=1e-3 if wall_curvature else 0.0)
 
     def reset(self, inserted_length: float = 0.0, rotation: float = 0.0) -> None:
         """Back to ``inserted_length`` mm inserted (rest shape) and ``rotation`` rad."""
