@@ -228,6 +228,7 @@ void RodSystem::set_wall(std::shared_ptr<const Wall> wall, const ContactParams& 
   contact_params_ = params;
   points_ = std::move(points);
   contact_.assign(points_.size(), ContactState());
+  samples_.assign(points_.size(), WallSample{0.0, Vec3::Zero(), false});
   point_abscissa_.resize(points_.size());
   for (size_t k = 0; k < points_.size(); ++k) {
     const int e = points_[k].element;
@@ -311,6 +312,7 @@ int RodSystem::relinearise_missed(double penetration_tolerance, int& escaped) {
     ContactState& st = contact_[k];
     const Vec3 p = collision_point_position(static_cast<int>(k));
     const WallSample w = wall_->sample(p);
+    samples_[k] = w;
     const double gap = w.distance - points_[k].radius;
     const bool out = !w.valid && w.distance < 0.0;
     // (A point through the wall that its expansion places there too is pressed in by the penalty
@@ -342,13 +344,13 @@ bool RodSystem::trial_tunnels() const {
   return false;
 }
 
-int RodSystem::penetrating_points(double penetration_tolerance) const {
+int RodSystem::penetrating_points(double penetration_tolerance, bool sampled) const {
   // Points really through the wall: beyond the distance field's reach outside, or deeper than the
   // tolerance (points that only came within the alarm distance are not counted).
   int through = 0;
   for (size_t k = 0; k < points_.size(); ++k) {
     if (!point_in_contact_range(k)) continue;
-    const WallSample w = wall_->sample(collision_point_position(static_cast<int>(k)));
+    const WallSample w = sampled ? samples_[k] : wall_->sample(collision_point_position(static_cast<int>(k)));
     if ((!w.valid && w.distance < 0.0) || (w.valid && w.distance - points_[k].radius < -penetration_tolerance))
       ++through;
   }
@@ -394,7 +396,7 @@ double RodSystem::contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess
   return energy;
 }
 
-void RodSystem::update_contact_state(bool move_anchors) {
+void RodSystem::update_contact_state(bool move_anchors, bool sampled) {
   // After a converged solve: multiplier update with the linearised gap the solve used, the
   // normal force, the anchor return mapping, and the outputs (with the true gap).
   const double kn = contact_params_.normal_stiffness;
@@ -406,7 +408,7 @@ void RodSystem::update_contact_state(bool move_anchors) {
       continue;
     }
     const Vec3 p = collision_point_position(static_cast<int>(k));
-    const WallSample w = wall_->sample(p);
+    const WallSample w = sampled ? samples_[k] : wall_->sample(p);
     st.position = p;
     st.gap = w.distance - points_[k].radius;
     st.normal = st.lin_valid ? st.lin_normal : w.normal;
@@ -823,6 +825,8 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   if (!(std::isfinite(dt) && dt > 0.0))
     throw std::invalid_argument("dt must be a finite number > 0 s, got " + std::to_string(dt));
   SolveReport report;
+  const double slide = predictor_slide_;  // for this step only, whatever happens in it
+  predictor_slide_ = 0.0;
   step_backup_ = state_;  // copy-assignment reuses the buffers: no allocation
   const int n = model_.num_nodes;
   start_increment();
@@ -831,10 +835,12 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     report.status = SolveStatus::LeftLumen;
     return report;
   }
-  // Predictor: constant velocity.
+  // Predictor: constant velocity, plus the change of the insertion speed (set_predictor_slide)
+  // along every free node's axis: the wire slides at the new speed.
   for (int i = first_; i < n; ++i) {
     theta_acc_[i] = dt * state_.angular_velocity[i];
     state_.position[i] += dt * state_.velocity[i];
+    if (slide != 0.0 && !clamped_[i]) state_.position[i] += (dt * slide) * (state_.orientation[i] * Vec3::UnitX());
     state_.orientation[i] = (state_.orientation[i] * exp_quat(theta_acc_[i])).normalized();
   }
   for (int i = first_; i < n; ++i) {
@@ -850,14 +856,20 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   // 15.6 -> 13.3 Newton iterations per substep in bench/step_timing.py) and solve again (a few
   // rounds; a point that left the distance field's reach makes the step fail, and the caller
   // retries a shorter one).
+  // sampled: the last pass found nothing to re-linearise, so its wall samples are those of the
+  // final positions, and the checks below reuse them.
+  bool sampled = false;
   for (int round = 0; wall_ && report.ok() && round < kRelinearisations; ++round) {
     int escaped = 0;
-    if (relinearise_missed(5e-5, escaped) == 0) break;
+    if (relinearise_missed(5e-5, escaped) == 0) {
+      sampled = true;
+      break;
+    }
     if (escaped > 0) report.status = SolveStatus::LeftLumen;
     else report.status = newton(dt, 1.0, options, report);
   }
   // Still through the wall by more than 0.1 mm: the step fails (the caller retries shorter ones).
-  if (wall_ && report.ok() && penetrating_points(1e-4) > 0) report.status = SolveStatus::LeftLumen;
+  if (wall_ && report.ok() && penetrating_points(1e-4, sampled) > 0) report.status = SolveStatus::LeftLumen;
   if (!report.ok()) {
     state_ = step_backup_;
     return report;
@@ -867,7 +879,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     state_.velocity[i] = (state_.position[i] - step_start_x_[i]) / dt;
     state_.angular_velocity[i] = theta_acc_[i] / dt;
   }
-  if (wall_) update_contact_state(true);
+  if (wall_) update_contact_state(true, sampled);
   state_.time += dt;
   return report;
 }

@@ -196,9 +196,16 @@ void Simulation::rewind(const RodState& state, double inserted_length, double ro
 SolveReport Simulation::solve_substep(const RodState& before, double length0, double rotation0, double dt,
                                       double v, double w, bool retry, StepStats& stats) {
   if (retry) rewind(before, length0, rotation0);  // rod_.step restored the rod, not the insertion
+  // The wire's sliding speed at the insertion point in the last substep: that of the first free
+  // node along its axis (the clamped base node itself is placed before each substep, at rest).
+  const RodState& s0 = rod_.state();
+  const int first_free = std::min(base_node_ + 1, rod_.model().num_nodes - 1);
+  const double slide0 = s0.velocity[first_free].dot(s0.orientation[first_free] * Vec3::UnitX());
   inserted_length_ = std::clamp(length0 + v * dt, 0.0, total_length());
   rotation_ = rotation0 + w * dt;
-  place_outside_nodes((inserted_length_ - length0) / dt);
+  const double slide = (inserted_length_ - length0) / dt;
+  place_outside_nodes(slide);
+  rod_.set_predictor_slide(slide - slide0);
   const SolveReport r = rod_.step(dt, options_.newton);
   stats.newton_iterations += r.iterations;
   stats.backtracks += r.backtracks;

@@ -125,6 +125,11 @@ class RodSystem {
   // about its tangent by `angle` (rad), i.e. rotate the rest curvature of the whole wire at once.
   void set_rest_twist(double angle);
   double rest_twist() const { return rest_twist_; }
+  // For the next step() only: the proximal drive changed its insertion speed by `slide` (m/s).
+  // The predictor adds it to every free node's velocity along its axis (the constant-velocity
+  // predictor alone would drive the old motion against the clamp's new one, compressing or
+  // stretching the first elements by the whole change).
+  void set_predictor_slide(double slide) { predictor_slide_ = slide; }
   // Write a node's pose and velocity directly (prescribed, not simulated nodes).
   void set_node_pose(int node, const Pose& pose, const Vec3& velocity);
 
@@ -154,7 +159,8 @@ class RodSystem {
   bool chord_following_trial();
   // Contact potential of one point at position p (gradient and Hessian w.r.t. p when asked).
   double contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const;
-  void update_contact_state(bool move_anchors);
+  // sampled: samples_ holds the wall at the current positions (no new queries).
+  void update_contact_state(bool move_anchors, bool sampled = false);
   // Point k's wall expansion (contact.hpp) from the sample w at p, and its gap at p (with the
   // gap's gradient when asked).
   void set_linearisation(size_t k, const Vec3& p, const WallSample& w);
@@ -169,7 +175,7 @@ class RodSystem {
   // returns how many linearisations changed.
   int follow_contacts();
   // Points through the wall by more than the tolerance (or beyond the field's reach outside).
-  int penetrating_points(double penetration_tolerance) const;
+  int penetrating_points(double penetration_tolerance, bool sampled = false) const;
 
   RodModel model_;
   RodState state_;
@@ -192,6 +198,7 @@ class RodSystem {
   std::vector<ElementChord> chord_;
   int first_ = 0;
   double rest_twist_ = 0.0;
+  double predictor_slide_ = 0.0;
   Mat3 rest_twist_rotation_ = Mat3::Identity();
   static constexpr double kMinShift = 1e-8;  // smallest relative diagonal shift of a regularisation
   double last_shift_ = kMinShift;            // the shift that last made the Hessian positive definite
@@ -203,6 +210,7 @@ class RodSystem {
   ContactParams contact_params_;
   std::vector<CollisionPoint> points_;
   std::vector<ContactState> contact_;
+  std::vector<WallSample> samples_;  // relinearise_missed's wall samples, per point
   std::vector<double> point_abscissa_;
   double contact_min_abscissa_ = -1.0;
   bool point_in_contact_range(size_t k) const {
