@@ -42,7 +42,7 @@ def reference_tube() -> AorticArch:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300, help="timed control steps")
-    parser.add_argument("--substeps", type=int, default=8)
+    parser.add_argument("--substeps", type=int, default=4, help="per control step (the Simulation default)")
     parser.add_argument("--scenario", choices=("arch", "tube"), default="arch",
                         help="generated aortic arch with random actions, or the reference tube")
     parser.add_argument("--arch", default="I")

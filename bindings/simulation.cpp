@@ -62,7 +62,7 @@ void bind_simulation(py::module_& m) {
                                                  vec3(insertion_direction, "insertion_direction"), o);
            }),
            py::arg("wire"), py::arg("distance_field"), py::arg("exact_contact") = false, py::arg("insertion_point"),
-           py::arg("insertion_direction"), py::kw_only(), py::arg("friction") = 0.1, py::arg("substeps") = 8,
+           py::arg("insertion_direction"), py::kw_only(), py::arg("friction") = 0.1, py::arg("substeps") = 4,
            py::arg("max_translation_speed") = 0.040, py::arg("max_rotation_speed") = 3.14,
            py::arg("tip_element_length") = 1.5e-3, py::arg("shaft_element_length") = 4e-3,
            py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e4, py::arg("max_newton_iterations") = 40,

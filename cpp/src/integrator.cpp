@@ -285,7 +285,7 @@ int RodSystem::follow_contacts() {
   // was last sampled for them get a fresh sample (a snapping shaft slides millimetres along a
   // curved wall within one substep, past what one tangent plane describes). Cheap: a distance test
   // per point, an SDF sample only for the points that moved.
-  constexpr double kFollowDistance = 1.5e-3;  // above a substep's insertion at full speed (0.67 mm)
+  constexpr double kFollowDistance = 1.5e-3;  // above a substep's insertion at full speed (1.33 mm)
   int changed = 0;
   for (size_t k = 0; k < points_.size(); ++k) {
     if (!point_in_contact_range(k)) continue;

@@ -177,22 +177,22 @@ class StatSum:
 
 def test_a_jammed_push_is_held_instead_of_failing():
     """A recorded scenario (type I arch seed 1, the 2 N hand limit, forward-biased random
-    commands from default_rng(19)) in which a step fails even at the smallest bisection without
+    commands from default_rng(16)) in which a step fails even at the smallest bisection without
     hold_when_stuck; with it the same step goes through holding the proximal end
     (step()["held_substeps"] > 0). Snap damping is off in both runs (it rescues such steps first;
     with it on the hold is rarely needed). If a core change makes the first run pass, refresh the
     scenario. (Re-recorded 2026-12-17: on the AMD EPYC machine without AVX-512, where the
     default_rng(18) scenario of the Intel AVX-512 machine no longer failed; then again for the
-    curved wall expansion and the sliding predictor, which got the default_rng(49) and (44)
-    scenarios through. The libm and kernel paths a CPU selects can move such knife-edge steps.)"""
+    curved wall expansion, the sliding predictor and 4 substeps, which got the default_rng(49), (44)
+    and (19) scenarios through. The libm and kernel paths a CPU selects can move such knife-edge steps.)"""
     from endoarch.envs import AorticArchNav
 
     def run(hold):
         env = AorticArchNav(arch_types=["I"], seeds=[1], width_scale=1.0, height_scale=1.0,
                             max_episode_steps=80, max_insertion_force=2.0,  # recorded with the hand limit
                             sim_options={"hold_when_stuck": hold, "snap_damping_rate": 0.0})
-        env.reset(seed=19)
-        rng = np.random.default_rng(19)
+        env.reset(seed=16)
+        rng = np.random.default_rng(16)
         held = StatSum(env, "held_substeps")
         while True:
             _, _, term, trunc, info = env.step(np.array([rng.uniform(0.3, 1.0), rng.uniform(-1, 1)]))
@@ -200,9 +200,9 @@ def test_a_jammed_push_is_held_instead_of_failing():
                 return info, held.total
 
     info, _ = run(False)
-    assert "sim_error" in info and info["steps"] == 61
+    assert "sim_error" in info and info["steps"] == 60
     info, held = run(True)
-    assert info["steps"] > 61 and held > 0  # the failing step went through (a later one may fail)
+    assert info["steps"] > 60 and held > 0  # the failing step went through (a later one may fail)
 
 
 def twist_and_push_commands(seed, n):
@@ -217,15 +217,16 @@ def twist_and_push_commands(seed, n):
 
 
 def test_a_snapping_twisted_wire_is_damped_instead_of_failing():
-    """A recorded scenario (type I arch seed 4 at scale 1, env seed 4, twist_and_push_commands(16)):
-    without snap damping the 76th step fails at every bisection (the snapping wire has no
+    """A recorded scenario (type I arch seed 4 at scale 1, env seed 4, twist_and_push_commands(9)):
+    without snap damping the 82nd step fails at every bisection (the snapping wire has no
     equilibrium near its start, and the iterates throw a collision point through the wall);
     with it (the default) the step goes through with damped substeps. If a core change makes the
     first run pass, refresh the scenario. (Re-recorded 2026-12-17 for the curved wall expansion,
-    which got the scripted-expert twist scenario of before through without damping.)"""
+    which got the scripted-expert twist scenario of before through without damping, then for 4
+    substeps per control step.)"""
     from endoarch.envs import AorticArchNav
 
-    actions = twist_and_push_commands(16, 76)
+    actions = twist_and_push_commands(9, 82)
 
     def run(rate):
         env = AorticArchNav(arch_types=["I"], seeds=[4], width_scale=1.0, height_scale=1.0, mode="eval",

@@ -22,7 +22,10 @@
 namespace endoarch {
 
 struct SimulationOptions {
-  int substeps = 8;                      // per control step
+  // Per control step. 4: the coarsest of the substep-invariance validation case (4 vs 22); with
+  // the curved wall expansion and the sliding predictor fewer substeps also take fewer Newton
+  // iterations per control step (bench/step_timing.py, type I arch: 44 at 4, 61 at 8, 89 at 16).
+  int substeps = 4;
   double max_translation_speed = 0.040;  // m/s (speeds are clipped to +-)
   double max_rotation_speed = 3.14;      // rad/s
   double tip_element_length = 1.5e-3;    // m, mechanical elements in the tip arc

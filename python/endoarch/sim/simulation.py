@@ -60,7 +60,7 @@ class Simulation:
     """
 
     def __init__(self, wire_spec, vessel_mesh, insertion_point, insertion_direction, *,
-                 friction: float = 0.1, substeps: int = 8, max_translation_speed: float = 40.0,
+                 friction: float = 0.1, substeps: int = 4, max_translation_speed: float = 40.0,
                  max_rotation_speed: float = 3.14, exact_contact: bool = False,
                  tip_element_length: float = 1.5, shaft_element_length: float = 4.0,
                  damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
