@@ -275,7 +275,7 @@ int RodSystem::linearise_contacts() {
     const Vec3 p = collision_point_position(static_cast<int>(k));
     const WallSample w = wall_->sample(p);
     set_linearisation(k, p, w);
-    if (!w.valid && w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band  // outside the mesh, beyond the band
+    if (!w.valid && w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band
   }
   return escaped;
 }
