@@ -1,8 +1,9 @@
 """Wall time per control step (1/7.5 s of simulated time) of the J-tip wire moving with random
 actions inside a generated aortic arch, after at least 150 mm are inserted. Single thread.
 Reports the median and 95th percentile per step, control steps per second, the real-time
-factor, and the time split (assembly = elements + contact terms, factorisation, solve, rest =
-line searches, wall linearisation, bookkeeping). Ends with one JSON line of the figures.
+factor, and the time split (assembly = elements + contact terms, factorisation, solve, contact
+detection = wall queries and expansions, rest = the line searches' energies, predictor and
+bookkeeping). Ends with one JSON line of the figures.
 
 Target (issue: contact): at least 1000 control steps per second on one core with contact and
 friction on. The reference simulator (SOFA + BeamAdapter) needs 95-227 ms per control step.
@@ -65,7 +66,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     while sim.inserted_length < 150.0:  # insert 150 mm first
         sim.step(40.0, 0.0 if args.scenario == "tube" else rng.uniform(-3.14, 3.14))
-    totals, split, failures = [], np.zeros(3), 0
+    totals, split, failures = [], np.zeros(4), 0
     iterations, factorisations = [], []
     for k in range(args.steps):
         if args.scenario == "tube":
@@ -82,7 +83,7 @@ def main() -> None:
         totals.append(st["seconds_total"])
         iterations.append(st["newton_iterations"])
         factorisations.append(st["factorisations"])
-        split += [st["seconds_assembly"], st["seconds_factor"], st["seconds_solve"]]
+        split += [st["seconds_assembly"], st["seconds_factor"], st["seconds_solve"], st["seconds_contact_detection"]]
         if (k + 1) % 100 == 0:
             print(f"{k + 1} steps, median {np.median(totals) * 1e3:.2f} ms, inserted {sim.inserted_length:.0f} mm")
     totals = np.array(totals)
@@ -106,6 +107,7 @@ def main() -> None:
         "split_assembly": round(split[0] / total, 3),
         "split_factor": round(split[1] / total, 3),
         "split_solve": round(split[2] / total, 3),
+        "split_contact_detection": round(split[3] / total, 3),
         "split_rest": round(1 - split.sum() / total, 3),
         "failed_steps": failures,
         "deployed_nodes_at_end": sim._core.num_deployed_nodes,

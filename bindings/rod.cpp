@@ -190,6 +190,7 @@ void bind_rod(py::module_& m) {
       .def_readonly("seconds_assembly", &SolveReport::seconds_assembly)
       .def_readonly("seconds_factor", &SolveReport::seconds_factor)
       .def_readonly("seconds_solve", &SolveReport::seconds_solve)
+      .def_readonly("seconds_wall", &SolveReport::seconds_wall)
       .def("__repr__", [](const SolveReport& r) { return "SolveReport(" + r.message() + ")"; });
 
   py::class_<RodSystem>(m, "Rod",

@@ -91,6 +91,7 @@ void bind_simulation(py::module_& m) {
              d["seconds_assembly"] = st.seconds_assembly;
              d["seconds_factor"] = st.seconds_factor;
              d["seconds_solve"] = st.seconds_solve;
+             d["seconds_contact_detection"] = st.seconds_contact_detection;
              d["seconds_total"] = st.seconds_total;
              return d;
            },

@@ -23,6 +23,14 @@ bool all_finite(const double* p, int count) {
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
 }
+// f(), its duration added to `seconds` (the report's time split).
+template <class F>
+auto timed(double& seconds, F&& f) {
+  const auto t0 = Clock::now();
+  auto result = f();
+  seconds += seconds_since(t0);
+  return result;
+}
 }  // namespace
 
 const char* to_string(SolveStatus status) {
@@ -734,7 +742,7 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     // without enough decrease: points not linearised (far from the wall when sampled) feel no
     // contact potential, and an iterate could otherwise fling them tens of millimetres outside
     // (measured during snaps), where every wall query falls back to exact FCL distances.
-    const auto tunnels = [&] { return wall_ && dt > 0.0 && trial_tunnels(); };
+    const auto tunnels = [&] { return wall_ && dt > 0.0 && timed(report.seconds_wall, [&] { return trial_tunnels(); }); };
     if (chord_following_trial()) {
       phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
       accepted = std::isfinite(phi) && (phi - phi0 <= 1e-4 * gd || std::abs(gd) <= roundoff) && !tunnels();
@@ -767,7 +775,7 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     ++report.iterations;
     // Dynamic steps follow the wall with the points that slid far: the potential changed, so
     // its value is recomputed and the iteration goes on.
-    if (dt > 0.0 && wall_ && follow_contacts() > 0) {
+    if (dt > 0.0 && wall_ && timed(report.seconds_wall, [&] { return follow_contacts(); }) > 0) {
       phi_current = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
       continue;
     }
@@ -831,7 +839,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   const int n = model_.num_nodes;
   start_increment();
   // The wall, linearised at the start-of-step positions.
-  if (wall_ && linearise_contacts() > 0) {
+  if (wall_ && timed(report.seconds_wall, [&] { return linearise_contacts(); }) > 0) {
     report.status = SolveStatus::LeftLumen;
     return report;
   }
@@ -861,7 +869,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   bool sampled = false;
   for (int round = 0; wall_ && report.ok() && round < kRelinearisations; ++round) {
     int escaped = 0;
-    if (relinearise_missed(5e-5, escaped) == 0) {
+    if (timed(report.seconds_wall, [&] { return relinearise_missed(5e-5, escaped); }) == 0) {
       sampled = true;
       break;
     }
@@ -869,7 +877,8 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     else report.status = newton(dt, 1.0, options, report);
   }
   // Still through the wall by more than 0.1 mm: the step fails (the caller retries shorter ones).
-  if (wall_ && report.ok() && penetrating_points(1e-4, sampled) > 0) report.status = SolveStatus::LeftLumen;
+  if (wall_ && report.ok() && timed(report.seconds_wall, [&] { return penetrating_points(1e-4, sampled); }) > 0)
+    report.status = SolveStatus::LeftLumen;
   if (!report.ok()) {
     state_ = step_backup_;
     return report;
@@ -879,7 +888,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     state_.velocity[i] = (state_.position[i] - step_start_x_[i]) / dt;
     state_.angular_velocity[i] = theta_acc_[i] / dt;
   }
-  if (wall_) update_contact_state(true, sampled);
+  if (wall_) timed(report.seconds_wall, [&] { update_contact_state(true, sampled); return 0; });
   state_.time += dt;
   return report;
 }

@@ -214,6 +214,7 @@ SolveReport Simulation::solve_substep(const RodState& before, double length0, do
   stats.seconds_assembly += r.seconds_assembly;
   stats.seconds_factor += r.seconds_factor;
   stats.seconds_solve += r.seconds_solve;
+  stats.seconds_contact_detection += r.seconds_wall;
   return r;
 }
 

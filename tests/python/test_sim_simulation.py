@@ -29,6 +29,9 @@ def test_insertion_follows_the_aorta_and_reports_contacts(arch_vessel):
         st = sim.step(40.0, 0.0)
         # every Newton iteration factorises its Hessian at least once (more when it is shifted)
         assert st["factorisations"] >= st["newton_iterations"] > 0
+        # the time split's parts (in the wall from the first step) add up to less than the step
+        parts = [st[k] for k in ("seconds_assembly", "seconds_factor", "seconds_solve", "seconds_contact_detection")]
+        assert min(parts) > 0 and sum(parts) < st["seconds_total"]
     assert sim.inserted_length == pytest.approx(15 * 40.0 / 7.5)
     wire = sim.wire_positions()
     assert wire.shape[1] == 3 and np.allclose(wire[-1], arch_vessel[0].insertion_point)

@@ -57,6 +57,9 @@ struct SolveReport {
   int backtracks = 0;        // line-search reductions (the chord-following trial counts as one try)
   double last_step_norm = 0.0;
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0;
+  // contact detection: the wall queries and expansions of a dynamic step (its contact forces are
+  // part of the assembly and the line search's energies)
+  double seconds_wall = 0.0;
   bool ok() const { return status == SolveStatus::Converged; }
   std::string message() const;
 };

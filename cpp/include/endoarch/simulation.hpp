@@ -86,6 +86,7 @@ struct StepStats {
   int held_substeps = 0;     // substeps redone holding the proximal end (hold_when_stuck)
   int damped_substeps = 0;   // substeps that converged only with snap damping
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
+  double seconds_contact_detection = 0.0;  // SolveReport::seconds_wall
 };
 
 // Everything a Simulation's next step depends on (see Simulation::snapshot).

@@ -117,7 +117,8 @@ class Simulation:
         iterations: retries of Hessians shifted to be positive definite), ``regularisations``,
         ``backtracks``, ``bisections`` (substeps retried shorter), ``damped_substeps`` (snap
         damping), ``stalled_substeps`` / ``held_substeps`` (insertion force limit), and
-        ``seconds_assembly``, ``seconds_factor``, ``seconds_solve``, ``seconds_total``."""
+        ``seconds_assembly``, ``seconds_factor``, ``seconds_solve``, ``seconds_contact_detection``
+        (wall queries and expansions), ``seconds_total``."""
         if not (np.isfinite(translation_speed) and np.isfinite(rotation_speed)):
             raise ValueError(f"speeds must be finite, got ({translation_speed}, {rotation_speed})")
         return self._core.step(float(translation_speed) * MM, float(rotation_speed), float(duration))
