@@ -77,7 +77,6 @@ void ContactParams::validate() const {
   positive(alarm_distance, "alarm_distance");
   if (!(std::isfinite(curvature_range) && curvature_range >= 0.0))
     throw std::invalid_argument("curvature_range must be a finite number >= 0, got " + std::to_string(curvature_range));
-
 }
 
 std::vector<CollisionPoint> collision_points(const RodModel& model, double tip_length,

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
+#include <type_traits>
 
 namespace endoarch {
 
@@ -27,9 +28,14 @@ double seconds_since(Clock::time_point t0) {
 template <class F>
 auto timed(double& seconds, F&& f) {
   const auto t0 = Clock::now();
-  auto result = f();
-  seconds += seconds_since(t0);
-  return result;
+  if constexpr (std::is_void_v<decltype(f())>) {
+    f();
+    seconds += seconds_since(t0);
+  } else {
+    auto result = f();
+    seconds += seconds_since(t0);
+    return result;
+  }
 }
 }  // namespace
 
@@ -366,7 +372,6 @@ int RodSystem::penetrating_points(double penetration_tolerance, bool sampled) co
 }
 
 double RodSystem::contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const {
-  const CollisionPoint& c = points_[k];
   const ContactState& st = contact_[k];
   if (grad) grad->setZero();
   if (hess) hess->setZero();
@@ -888,7 +893,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     state_.velocity[i] = (state_.position[i] - step_start_x_[i]) / dt;
     state_.angular_velocity[i] = theta_acc_[i] / dt;
   }
-  if (wall_) timed(report.seconds_wall, [&] { update_contact_state(true, sampled); return 0; });
+  if (wall_) timed(report.seconds_wall, [&] { update_contact_state(true, sampled); });
   state_.time += dt;
   return report;
 }

@@ -196,7 +196,7 @@ class LookaheadExpert:
                     break
                 tried += 1
                 tip = sim.tip_position
-                if np.linalg.norm(tip - e.target) <= e.target_threshold:
+                if e.reached(tip):
                     L = -np.inf  # reached: this manoeuvre is played, the search ends
                 else:
                     L = e.arch.path_length(tip, e.target)

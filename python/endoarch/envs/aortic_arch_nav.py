@@ -514,7 +514,7 @@ class AorticArchNav(gym.Env):
             force = float(np.sum(self.sim.contacts()["normal_force"]))
             self._force_max = max(self._force_max, force)
             self._force_sum += force
-            self._success = bool(np.linalg.norm(tip - self.target) <= self.target_threshold)
+            self._success = self.reached(tip)
         if self._success:
             reward += SUCCESS_BONUS
         terminated = self._success
@@ -538,6 +538,10 @@ class AorticArchNav(gym.Env):
         ``sim.restore()``. Raises SimulationError when the step fails."""
         speed = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0) * self._action_scale
         self.sim.step(float(speed[0]), float(speed[1]), duration=self._dt)
+
+    def reached(self, tip) -> bool:
+        """The success test: ``tip`` (mm) within ``target_threshold`` of the target."""
+        return bool(np.linalg.norm(np.asarray(tip) - self.target) <= self.target_threshold)
 
     def _vessel_end(self) -> str | None:
         """The branch whose open end the tip sits at, or None (see the class docstring)."""
