@@ -68,13 +68,16 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--steps", type=int, default=120)
     ap.add_argument("--arch-seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--substeps", type=int, default=None, help="per control step (default: the Simulation's)")
     args = ap.parse_args()
     arches = [AorticArch.generate("I", seed=s, width_scale=1.0, height_scale=1.0, diameter_scale=0.75) for s in args.arch_seeds]
     configs = {"default": {}, "no snap damping": {"snap_damping_rate": 0.0},
                "kinematic push": {"max_insertion_force": 0.0}}
+    if args.substeps is not None:
+        configs = {name: {**options, "substeps": args.substeps} for name, options in configs.items()}
     results = run(arches, configs, args.episodes, args.steps)
     print(json.dumps({"benchmark": "sim_robustness", "episodes": args.episodes, "steps": args.steps,
-                      "arch_seeds": args.arch_seeds, "results": results}))
+                      "arch_seeds": args.arch_seeds, "substeps": args.substeps, "results": results}))
 
 
 if __name__ == "__main__":

@@ -43,12 +43,13 @@ def reference_tube() -> AorticArch:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300, help="timed control steps")
-    parser.add_argument("--substeps", type=int, default=4, help="per control step (the Simulation default)")
+    parser.add_argument("--substeps", type=int, default=2, help="per control step (the Simulation default)")
     parser.add_argument("--scenario", choices=("arch", "tube"), default="arch",
                         help="generated aortic arch with random actions, or the reference tube")
     parser.add_argument("--arch", default="I")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--newton-tolerance", type=float, default=1e-7, help="relative to the wire length")
+    parser.add_argument("--newton-tolerance", type=float, default=1e-5,
+                        help="Newton step tolerance: positions relative to the wire length, rotations in rad (the Simulation default)")
     parser.add_argument("--snap-damping-rate", type=float, default=1e4, help="1/s, 0 = off (Simulation option)")
     parser.add_argument("--max-insertion-force", type=float, default=2.0,
                         help="N (Simulation option, default 2); 0 = kinematic insertion, the environment's default")

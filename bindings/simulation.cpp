@@ -62,11 +62,11 @@ void bind_simulation(py::module_& m) {
                                                  vec3(insertion_direction, "insertion_direction"), o);
            }),
            py::arg("wire"), py::arg("distance_field"), py::arg("exact_contact") = false, py::arg("insertion_point"),
-           py::arg("insertion_direction"), py::kw_only(), py::arg("friction") = 0.1, py::arg("substeps") = 4,
+           py::arg("insertion_direction"), py::kw_only(), py::arg("friction") = 0.1, py::arg("substeps") = 2,
            py::arg("max_translation_speed") = 0.040, py::arg("max_rotation_speed") = 3.14,
            py::arg("tip_element_length") = 1.5e-3, py::arg("shaft_element_length") = 4e-3,
            py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e4, py::arg("max_newton_iterations") = 40,
-           py::arg("newton_tolerance") = 1e-7, py::arg("kinematic_twist") = false,
+           py::arg("newton_tolerance") = 1e-5, py::arg("kinematic_twist") = false,
            py::arg("max_insertion_force") = 2.0, py::arg("hold_when_stuck") = true, py::arg("snap_damping_rate") = 1e4,
            py::arg("wall_curvature_range") = 1e-3, py::keep_alive<1, 3>())
       .def("snapshot", &Simulation::snapshot, "The full state; restore() returns to it exactly.")
@@ -88,6 +88,7 @@ void bind_simulation(py::module_& m) {
              d["stalled_substeps"] = st.stalled_substeps;
              d["held_substeps"] = st.held_substeps;
              d["damped_substeps"] = st.damped_substeps;
+             d["multiplier_updates"] = st.multiplier_updates;
              d["seconds_assembly"] = st.seconds_assembly;
              d["seconds_factor"] = st.seconds_factor;
              d["seconds_solve"] = st.seconds_solve;

@@ -94,7 +94,6 @@ void RodSystem::start_increment() {
   step_start_v_ = state_.velocity;
   step_start_w_ = state_.angular_velocity;
   for (auto& t : theta_acc_) t.setZero();
-  last_shift_ = kMinShift;  // a step depends on its start state only (snapshots stay exact)
 }
 
 int RodSystem::check_node(int node) const {
@@ -121,9 +120,13 @@ void RodSystem::set_state(const RodState& s) {
   }
   state_ = s;
   for (auto& q : state_.orientation) q.normalize();
+  forget_regularisation();
 }
 
-void RodSystem::reset_to_rest() { state_ = RodState::at_rest(model_); }
+void RodSystem::reset_to_rest() {
+  state_ = RodState::at_rest(model_);
+  forget_regularisation();
+}
 
 void RodSystem::restore_state(const RodState& s, const std::vector<ContactState>& contacts) {
   const size_t n = static_cast<size_t>(model_.num_nodes);
@@ -132,6 +135,7 @@ void RodSystem::restore_state(const RodState& s, const std::vector<ContactState>
     throw std::invalid_argument("snapshot does not belong to this rod (node or collision point count differs)");
   state_ = s;
   contact_ = contacts;
+  forget_regularisation();
 }
 
 void RodSystem::set_node_force(int node, const Vec3& f) {
@@ -243,6 +247,7 @@ void RodSystem::set_wall(std::shared_ptr<const Wall> wall, const ContactParams& 
   points_ = std::move(points);
   contact_.assign(points_.size(), ContactState());
   samples_.assign(points_.size(), WallSample{0.0, Vec3::Zero(), false});
+  multiplier_backup_.assign(points_.size(), 0.0);
   point_abscissa_.resize(points_.size());
   for (size_t k = 0; k < points_.size(); ++k) {
     const int e = points_[k].element;
@@ -356,6 +361,26 @@ bool RodSystem::trial_tunnels() const {
     if (wall_->far_outside(p) && !wall_->far_outside(collision_point_position(static_cast<int>(k)))) return true;
   }
   return false;
+}
+
+int RodSystem::raise_pressed_multipliers(double penetration_tolerance) {
+  // The multiplier carries what the penalty alone would press in: a contact whose force grew by
+  // more than k_n * tolerance within one substep ends that deep in the wall. One update of its
+  // multiplier (lambda <- max(0, lambda - k_n g)) and a re-solve from the converged state (a few
+  // iterations) replaces failing the substep and bisecting it (two more full solves).
+  const double kn = contact_params_.normal_stiffness;
+  int raised = 0;
+  for (size_t k = 0; k < points_.size(); ++k) {
+    if (!point_in_contact_range(k)) continue;
+    ContactState& st = contact_[k];
+    const WallSample& w = samples_[k];
+    if (!st.lin_valid || !w.valid || w.distance - points_[k].radius >= -penetration_tolerance) continue;
+    const double fn = st.multiplier - kn * expanded_gap(k, collision_point_position(static_cast<int>(k)), nullptr);
+    if (fn <= st.multiplier) continue;
+    st.multiplier = fn;
+    ++raised;
+  }
+  return raised;
 }
 
 int RodSystem::penetrating_points(double penetration_tolerance, bool sampled) const {
@@ -598,7 +623,7 @@ bool RodSystem::factor_and_solve(SolveReport& report) {
   if (!ok) {
     // Indefinite Hessian (e.g. a compressed wire past buckling): shift the diagonal by a growing
     // fraction of itself (Levenberg-Marquardt) until it is positive definite.
-    // The search starts a decade below the shift that last worked in this step: successive
+    // The search starts a decade below the shift that last worked (forget_regularisation): successive
     // iterations of a compressed wire need similar shifts, and each failed try costs a (partial)
     // factorisation.
     ++report.regularisations;
@@ -686,7 +711,7 @@ double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x
 // stretch energy dwarfs the bending energy and cripples the line search. The correction is second
 // order in the step, so Newton's local quadratic convergence is kept.
 // Applies only with at most one clamped node (the chain is integrated from it).
-bool RodSystem::chord_following_trial() {
+bool RodSystem::chord_following_trial(double alpha) {
   const int n = model_.num_nodes;
   int root = first_, clamps = 0;
   for (int i = first_; i < n; ++i)
@@ -696,15 +721,15 @@ bool RodSystem::chord_following_trial() {
     }
   if (clamps > 1) return false;
   for (int i = first_; i < n; ++i) {
-    trial_q_[i] = (state_.orientation[i] * exp_quat(delta_[i].tail<3>())).normalized();
-    trial_theta_[i] = theta_acc_[i] + delta_[i].tail<3>();
+    trial_q_[i] = (state_.orientation[i] * exp_quat(alpha * delta_[i].tail<3>())).normalized();
+    trial_theta_[i] = theta_acc_[i] + alpha * delta_[i].tail<3>();
   }
-  trial_x_[root] = state_.position[root] + delta_[root].head<3>();
+  trial_x_[root] = state_.position[root] + alpha * delta_[root].head<3>();
   auto chord = [&](int e) -> Vec3 {
     const ElementChord& c = chord_[e];
     Vec6 dth;
     dth << delta_[e].tail<3>(), delta_[e + 1].tail<3>();
-    const Vec3 b = c.b + c.rm.transpose() * (delta_[e + 1].head<3>() - delta_[e].head<3>()) + c.db_dtheta * dth;
+    const Vec3 b = c.b + alpha * (c.rm.transpose() * (delta_[e + 1].head<3>() - delta_[e].head<3>()) + c.db_dtheta * dth);
     return mid_frame(trial_q_[e], trial_q_[e + 1]) * b;
   };
   for (int i = root + 1; i < n; ++i) trial_x_[i] = trial_x_[i - 1] + chord(i - 1);
@@ -748,29 +773,34 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     // contact potential, and an iterate could otherwise fling them tens of millimetres outside
     // (measured during snaps), where every wall query falls back to exact FCL distances.
     const auto tunnels = [&] { return wall_ && dt > 0.0 && timed(report.seconds_wall, [&] { return trial_tunnels(); }); };
-    if (chord_following_trial()) {
-      phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
-      accepted = std::isfinite(phi) && (phi - phi0 <= 1e-4 * gd || std::abs(gd) <= roundoff) && !tunnels();
-    }
-    if (!accepted) ++report.backtracks;
-    for (int bt = 0; bt <= options.max_backtracks && !accepted; ++bt) {
-      for (int i = first_; i < n; ++i) {
-        trial_x_[i] = state_.position[i] + alpha * delta_[i].head<3>();
-        trial_q_[i] = (state_.orientation[i] * exp_quat(alpha * delta_[i].tail<3>())).normalized();
-        trial_theta_[i] = theta_acc_[i] + alpha * delta_[i].tail<3>();
+    // The trials follow the rotated chords where that applies, scaled back by halves along that
+    // path (the straight full step after a rejected chord-following one was never accepted:
+    // 0 of 2958 in bench/step_timing.py).
+    const bool chords = chord_following_trial(1.0);
+    for (int bt = 0; bt <= options.max_backtracks + 1; ++bt) {
+      if (bt > 0) {
+        alpha *= 0.5;
+        ++report.backtracks;
+      }
+      if (chords && bt > 0) {
+        chord_following_trial(alpha);
+      } else if (!chords) {
+        for (int i = first_; i < n; ++i) {
+          trial_x_[i] = state_.position[i] + alpha * delta_[i].head<3>();
+          trial_q_[i] = (state_.orientation[i] * exp_quat(alpha * delta_[i].tail<3>())).normalized();
+          trial_theta_[i] = theta_acc_[i] + alpha * delta_[i].tail<3>();
+        }
       }
       phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
       if (std::isfinite(phi) && (phi - phi0 <= 1e-4 * alpha * gd || std::abs(gd) <= roundoff) && !tunnels()) {
         accepted = true;
         break;
       }
-      alpha *= 0.5;
-      ++report.backtracks;
     }
     if (!accepted) {
       // The line search stalls in round-off (or on the kinks of a sampled wall) only near the
       // solution: a small remaining step counts as converged.
-      if (step_norm < 100.0 * options.step_tolerance) return SolveStatus::Converged;
+      if (step_norm < options.stall_tolerance()) return SolveStatus::Converged;
       return SolveStatus::LineSearchFailed;
     }
     state_.position.swap(trial_x_);
@@ -786,9 +816,9 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     }
     if (step_norm < options.step_tolerance) return SolveStatus::Converged;
   }
-  // Out of iterations but crawling within a factor 100 of the tolerance (non-smooth contact
+  // Out of iterations but crawling below the stall tolerance (non-smooth contact
   // switching near the solution): as good as the stalled-line-search case above.
-  if (report.last_step_norm < 100.0 * options.step_tolerance) return SolveStatus::Converged;
+  if (report.last_step_norm < options.stall_tolerance()) return SolveStatus::Converged;
   return SolveStatus::MaxIterations;
 }
 
@@ -871,11 +901,24 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   // retries a shorter one).
   // sampled: the last pass found nothing to re-linearise, so its wall samples are those of the
   // final positions, and the checks below reuse them.
+  // The multipliers may rise within the step (raise_pressed_multipliers): kept to be put back if
+  // the step fails, so that a failed step changes nothing.
   bool sampled = false;
+  if (wall_)
+    for (size_t k = 0; k < contact_.size(); ++k) multiplier_backup_[k] = contact_[k].multiplier;
   for (int round = 0; wall_ && report.ok() && round < kRelinearisations; ++round) {
     int escaped = 0;
     if (timed(report.seconds_wall, [&] { return relinearise_missed(5e-5, escaped); }) == 0) {
       sampled = true;
+      // Pressed in by the penalty beyond the final check's tolerance: raise their multipliers and
+      // solve again (measured: 124 of 1444 substep solves in bench/step_timing.py failed so, each
+      // bisected).
+      if (round + 1 < kRelinearisations && raise_pressed_multipliers(1e-4) > 0) {
+        ++report.multiplier_updates;
+        sampled = false;
+        report.status = newton(dt, 1.0, options, report);
+        continue;
+      }
       break;
     }
     if (escaped > 0) report.status = SolveStatus::LeftLumen;
@@ -886,6 +929,8 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     report.status = SolveStatus::LeftLumen;
   if (!report.ok()) {
     state_ = step_backup_;
+    if (wall_)
+      for (size_t k = 0; k < contact_.size(); ++k) contact_[k].multiplier = multiplier_backup_[k];
     return report;
   }
   report.load_steps = 1;

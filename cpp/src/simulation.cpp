@@ -152,6 +152,7 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
   const double w = std::clamp(rotation_speed, -options_.max_rotation_speed, options_.max_rotation_speed);
   const double dt = duration / options_.substeps;
   control_backup_ = rod_.state();  // reuses its buffers after the first step
+  rod_.forget_regularisation();    // a control step depends on its start state only (snapshots)
   const double length0 = inserted_length_, rotation0 = rotation_;
   StepStats stats;
   for (int k = 0; k < options_.substeps; ++k) {
@@ -209,6 +210,7 @@ SolveReport Simulation::solve_substep(const RodState& before, double length0, do
   const SolveReport r = rod_.step(dt, options_.newton);
   stats.newton_iterations += r.iterations;
   stats.backtracks += r.backtracks;
+  stats.multiplier_updates += r.multiplier_updates;
   stats.regularisations += r.regularisations;
   stats.factorisations += r.factorisations;
   stats.seconds_assembly += r.seconds_assembly;

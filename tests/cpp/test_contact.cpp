@@ -55,6 +55,31 @@ TEST(Contact, Case7TipForceOnAFrictionlessPlane) {
   EXPECT_LT(std::abs(contacts[0].gap), 1e-7);
 }
 
+TEST(Contact, PressedInContactRaisesItsMultiplierWithinTheStep) {
+  // A 20 mm cantilever whose tip rests on a plane and is pushed into it by 2 N in one dynamic
+  // step. The penalty alone presses it 2 N / k_n = 0.2 mm in, twice the 0.1 mm the step accepts:
+  // the step raises the multiplier to the force it found and solves again.
+  const double length = 0.02, r = 0.445e-3, push = 2.0;
+  RodSystem rod(build_rod_model(WireSpec::straight_sample(length), 10));
+  rod.clamp(0, Pose{});
+  ContactParams params;
+  params.friction = 0.0;
+  ASSERT_GT(push / params.normal_stiffness, 1e-4);
+  rod.set_wall(std::make_shared<PlaneWall>(Vec3(0, -r, 0), Vec3(0, 1, 0)), params, {CollisionPoint{9, 1.0, r}});
+  rod.set_node_force(10, Vec3(0, -push, 0));
+  const SolveReport rep = rod.step(1e-2);
+  ASSERT_TRUE(rep.ok()) << rep.message();
+  EXPECT_EQ(rep.multiplier_updates, 1);
+  std::vector<ContactRecord> contacts;
+  rod.contacts(contacts);
+  ASSERT_EQ(contacts.size(), 1u);
+  // The wall carries the push but what the cantilever's bending takes over the remaining press-in
+  // (3 EI / L^3 = 693 N/m times tens of micrometres: below 0.5%).
+  EXPECT_NEAR(contacts[0].normal_force, push, 0.005 * push);
+  EXPECT_GT(contacts[0].gap, -5e-5);
+  EXPECT_LT(contacts[0].gap, 0.0);
+}
+
 namespace {
 
 // A free 20 mm rod lying along the slope of a plane tilted by alpha, gravity on; returns the

@@ -124,11 +124,11 @@ TEST(Simulation, KinematicTwistTurnsTheWholeWireAtOnce) {
 TEST(Simulation, Case13SubstepInvarianceInACurvedTube) {
   // A slow push of a straight wire along a curved tube (torus, Rc = 50 mm, tube radius 2 mm): the
   // configurations with 4 and 22 substeps per control step differ by < 0.1 wire radius
-  // frictionless and < 0.2 radius with mu = 0.1.
+  // frictionless and < 0.2 radius with mu = 0.1; so do 2 (the default) and 22.
   const double rc = 0.05, rt = 2e-3, r = 0.445e-3;
   for (double mu : {0.0, 0.1}) {
     std::vector<std::vector<Vec3>> shapes;
-    for (int substeps : {4, 22}) {
+    for (int substeps : {22, 4, 2}) {
       SimulationOptions o;
       o.substeps = substeps;
       o.contact.friction = mu;
@@ -140,10 +140,12 @@ TEST(Simulation, Case13SubstepInvarianceInACurvedTube) {
       sim.wire_positions(x);
       shapes.push_back(x);
     }
-    ASSERT_EQ(shapes[0].size(), shapes[1].size());
-    double worst = 0.0;
-    for (size_t i = 0; i < shapes[0].size(); ++i) worst = std::max(worst, (shapes[0][i] - shapes[1][i]).norm());
-    EXPECT_LT(worst, (mu == 0.0 ? 0.1 : 0.2) * r) << "mu " << mu;
+    for (size_t s : {1, 2}) {
+      ASSERT_EQ(shapes[0].size(), shapes[s].size());
+      double worst = 0.0;
+      for (size_t i = 0; i < shapes[0].size(); ++i) worst = std::max(worst, (shapes[0][i] - shapes[s][i]).norm());
+      EXPECT_LT(worst, (mu == 0.0 ? 0.1 : 0.2) * r) << "mu " << mu << ", " << (s == 1 ? 4 : 2) << " substeps";
+    }
   }
 }
 

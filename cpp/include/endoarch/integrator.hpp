@@ -30,6 +30,7 @@
 #include "endoarch/rod.hpp"
 #include "endoarch/sparse_solver.hpp"
 
+#include <algorithm>
 #include <string>
 #include <vector>
 
@@ -46,6 +47,10 @@ struct NewtonOptions {
   // in radians (max norm over nodes).
   double step_tolerance = 1e-10;
   int max_backtracks = 30;
+  // A line search that stalls in round-off (or the iteration limit reached while crawling) counts
+  // as converged below this step: 100x the tolerance, but no more than 1e-5 (4.5 um on the
+  // 450 mm wire) unless the tolerance itself is looser.
+  double stall_tolerance() const { return std::max(step_tolerance, std::min(100.0 * step_tolerance, 1e-5)); }
 };
 
 struct SolveReport {
@@ -55,6 +60,7 @@ struct SolveReport {
   int regularisations = 0;   // iterations whose Hessian had to be shifted to be positive definite
   int factorisations = 0;    // attempted factorisations (a regularised iteration takes several)
   int backtracks = 0;        // line-search reductions (the chord-following trial counts as one try)
+  int multiplier_updates = 0;  // re-solves after raising the multipliers of pressed-in points
   double last_step_norm = 0.0;
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0;
   // contact detection: the wall queries and expansions of a dynamic step (its contact forces are
@@ -102,6 +108,12 @@ class RodSystem {
   LinearSolverKind linear_solver = LinearSolverKind::BlockTridiagonal;
 
   // On failure the state is restored to what it was before the call.
+  // An indefinite Hessian is shifted (Levenberg-Marquardt); the search for the shift starts a
+  // decade below the last one that worked, in this step or an earlier one (successive steps of a
+  // compressed wire need similar shifts; measured 60.5 -> 47.9 factorisations per control step in
+  // bench/step_timing.py). set_state, restore_state, reset_to_rest and forget_regularisation
+  // start it afresh: a step depends on the state and on the steps since the last of those.
+  void forget_regularisation() { last_shift_ = kMinShift; }
   SolveReport solve_static(int load_steps, const NewtonOptions& options = NewtonOptions());
   SolveReport step(double dt, const NewtonOptions& options = NewtonOptions());
 
@@ -159,7 +171,7 @@ class RodSystem {
                const std::vector<Quat>& q, const std::vector<Vec3>& theta) const;
   SolveStatus newton(double dt, double load_scale, const NewtonOptions& options, SolveReport& report);
   void apply_clamps(double fraction);
-  bool chord_following_trial();
+  bool chord_following_trial(double alpha);
   // Contact potential of one point at position p (gradient and Hessian w.r.t. p when asked).
   double contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const;
   // sampled: samples_ holds the wall at the current positions (no new queries).
@@ -179,6 +191,10 @@ class RodSystem {
   int follow_contacts();
   // Points through the wall by more than the tolerance (or beyond the field's reach outside).
   int penetrating_points(double penetration_tolerance, bool sampled = false) const;
+  // Augmented-Lagrangian update within a substep: points that the penalty presses through the
+  // wall deeper than the tolerance (by samples_) take their current normal force as multiplier.
+  // Returns their number.
+  int raise_pressed_multipliers(double penetration_tolerance);
 
   RodModel model_;
   RodState state_;
@@ -204,7 +220,9 @@ class RodSystem {
   double predictor_slide_ = 0.0;
   Mat3 rest_twist_rotation_ = Mat3::Identity();
   static constexpr double kMinShift = 1e-8;  // smallest relative diagonal shift of a regularisation
-  double last_shift_ = kMinShift;            // the shift that last made the Hessian positive definite
+  // The shift that last made the Hessian positive definite, kept across steps (see
+  // forget_regularisation).
+  double last_shift_ = kMinShift;
   bool trial_tunnels() const;  // a collision point of trial_x_ is far outside the wall
   ElementParams element(int e) const;  // model element with the kinematic twist applied
   // elements e .. e+count-1 for the batched kernels: the model's, or twisted copies in `twisted`
@@ -214,6 +232,7 @@ class RodSystem {
   std::vector<CollisionPoint> points_;
   std::vector<ContactState> contact_;
   std::vector<WallSample> samples_;  // relinearise_missed's wall samples, per point
+  std::vector<double> multiplier_backup_;  // the multipliers at the start of a dynamic step
   std::vector<double> point_abscissa_;
   double contact_min_abscissa_ = -1.0;
   bool point_in_contact_range(size_t k) const {

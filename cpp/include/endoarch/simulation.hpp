@@ -22,10 +22,13 @@
 namespace endoarch {
 
 struct SimulationOptions {
-  // Per control step. 4: the coarsest of the substep-invariance validation case (4 vs 22); with
-  // the curved wall expansion and the sliding predictor fewer substeps also take fewer Newton
-  // iterations per control step (bench/step_timing.py, type I arch: 44 at 4, 61 at 8, 89 at 16).
-  int substeps = 4;
+  // Per control step (2 = 67 ms each). The wire is quasi-static at these rates: over 40 control
+  // steps of random pushes and twists in three arches (types I, II, IV), the tip stays within
+  // 0.35 mm of its path with 22 substeps (the reference's) at 2 substeps as at 4 (0.32-0.38 mm
+  // max, 0.07-0.10 mm mean; tests/python/test_sim_simulation.py checks one). Fewer substeps take
+  // fewer Newton iterations per control step (bench/step_timing.py, type I arch, 2026-12-18: 24 at
+  // 2, 34 at 4; 1.18 vs 1.62 ms median).
+  int substeps = 2;
   double max_translation_speed = 0.040;  // m/s (speeds are clipped to +-)
   double max_rotation_speed = 3.14;      // rad/s
   double tip_element_length = 1.5e-3;    // m, mechanical elements in the tip arc
@@ -35,9 +38,11 @@ struct SimulationOptions {
   double shaft_point_spacing = 2e-3;     // m
   double damping_rate = 5.0;             // 1/s, viscous drag (blood)
   ContactParams contact;
-  // Newton step tolerance relative to the wire length: 1e-7 of 450 mm = 45 nm (the wall is a
-  // sampled field; round-off-level tolerances buy nothing).
-  NewtonOptions newton = {40, 1e-7, 30};
+  // Newton step tolerance: positions relative to the wire length, 1e-5 of 450 mm = 4.5 um, and
+  // rotations 1e-5 rad. The solve converges quadratically by then, so the state is far closer;
+  // the wall is a sampled field, and tighter tolerances buy nothing (measured 2026-12-18:
+  // 37.2 -> 33.9 iterations per control step in bench/step_timing.py from 1e-7).
+  NewtonOptions newton = {40, 1e-5, 30};
   // A substep whose Newton solve fails is retried as two half steps, down to 2^-max_bisections of
   // the substep (snap-through of the tip, sudden contact changes); only then the step fails.
   int max_bisections = 4;
@@ -85,6 +90,7 @@ struct StepStats {
                              // rest of the control step then holds the inserted length)
   int held_substeps = 0;     // substeps redone holding the proximal end (hold_when_stuck)
   int damped_substeps = 0;   // substeps that converged only with snap damping
+  int multiplier_updates = 0;  // re-solves after raising pressed-in contacts' multipliers
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
   double seconds_contact_detection = 0.0;  // SolveReport::seconds_wall
 };

@@ -60,11 +60,11 @@ class Simulation:
     """
 
     def __init__(self, wire_spec, vessel_mesh, insertion_point, insertion_direction, *,
-                 friction: float = 0.1, substeps: int = 4, max_translation_speed: float = 40.0,
+                 friction: float = 0.1, substeps: int = 2, max_translation_speed: float = 40.0,
                  max_rotation_speed: float = 3.14, exact_contact: bool = False,
                  tip_element_length: float = 1.5, shaft_element_length: float = 4.0,
                  damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
-                 newton_tolerance: float = 1e-7, contact_stiffness: float = 1e4,
+                 newton_tolerance: float = 1e-5, contact_stiffness: float = 1e4,
                  kinematic_twist: bool = False, max_insertion_force: float = 2.0,
                  hold_when_stuck: bool = True, snap_damping_rate: float = 1e4, wall_curvature: bool = True):
         for name, value in (("friction", friction), ("max_translation_speed", max_translation_speed),
@@ -116,7 +116,8 @@ class Simulation:
         Returns solver statistics: ``newton_iterations``, ``factorisations`` (above the
         iterations: retries of Hessians shifted to be positive definite), ``regularisations``,
         ``backtracks``, ``bisections`` (substeps retried shorter), ``damped_substeps`` (snap
-        damping), ``stalled_substeps`` / ``held_substeps`` (insertion force limit), and
+        damping), ``stalled_substeps`` / ``held_substeps`` (insertion force limit), ``multiplier_updates``
+        (re-solves after raising the multipliers of contacts the penalty pressed in), and
         ``seconds_assembly``, ``seconds_factor``, ``seconds_solve``, ``seconds_contact_detection``
         (wall queries and expansions), ``seconds_total``."""
         if not (np.isfinite(translation_speed) and np.isfinite(rotation_speed)):
