@@ -12,6 +12,7 @@ import pytest
 
 from endoarch.control import ExpertController, run_expert_episode
 from endoarch.envs import AorticArchNav
+from recorded_scenarios import PUSH_LIMIT_LCCA, run_push_limit
 
 # (arch seed, episode seed) cases of type I arches at scale 1 that the expert was verified to
 # reach; the episode seed draws the target (AorticArchNav(seeds=[s]).reset(seed=s)).
@@ -39,19 +40,18 @@ def test_expert_reaches_most_verified_targets(cache_dir):
 
 
 def test_the_push_limit_decides_whether_a_deep_lcca_target_is_reached(cache_dir):
-    # Arch seed 6's target lies in the lcca: the stiff shaft must bend into the branch. Recorded
-    # (2026-12-17, the curved wall expansion): pushing through jams with a kinematic insertion
-    # the expert reaches it in 95 steps at an 18 N push; with the 2 N hand limit it ends 26 mm
-    # short, the push staying below 2 N. (Before that core change arch seed 9 showed the same.)
-    push_through = dict(jam_steps=1000, stuck_steps=30)
-    hand_env = _env(cache_dir, 6, max_insertion_force=2.0)
-    hand = run_expert_episode(hand_env, 6, max_steps=200, controller=ExpertController(**push_through))
-    assert hand_env.unwrapped.sim.max_insertion_force == 2.0
+    # A recorded scenario (recorded_scenarios.PUSH_LIMIT_LCCA): the target lies in the lcca, and
+    # the stiff shaft must bend into the branch. Pushing through (no jam or stuck fallbacks), the
+    # expert reaches it with a kinematic insertion at a push above 5 N; with the 2 N hand limit it
+    # ends short, the push staying below 3 N. If a core change moves that, re-record with
+    # tests/python/record_scenarios.py.
+    arch_seed = PUSH_LIMIT_LCCA["arch_seed"]
+    hand = run_push_limit(arch_seed, 2.0, cache_dir)
     assert not hand["success"] and hand["max_push"] < 3.0, (hand["path_length"], hand["max_push"])
-    env = _env(cache_dir, 6)  # the default: kinematic insertion
-    kin = run_expert_episode(env, 6, max_steps=200, controller=ExpertController(**push_through))
-    assert env.unwrapped.sim.max_insertion_force == 0.0
-    assert kin["success"] and kin["target_branch"] == "lcca" and kin["max_push"] > 5.0, (kin["path_length"], kin["max_push"])
+    kin = run_push_limit(arch_seed, 0.0, cache_dir)  # 0: kinematic insertion, the env's default
+    assert kin["success"] and kin["target_branch"] == "lcca" and kin["max_push"] > 5.0, (
+        f"the recorded lcca case no longer holds ({kin['path_length']}, {kin['max_push']}): "
+        "re-record with tests/python/record_scenarios.py")
 
 
 def test_expert_interface(cache_dir):

@@ -9,6 +9,7 @@ import pytest
 
 from endoarch.anatomy import AorticArch
 from endoarch.sim import Simulation, SimulationError, VesselMesh, WireSpec
+from recorded_scenarios import STARVED_PUSH, TWISTED_PUSH, run_starved_push, run_twisted_push
 
 
 @pytest.fixture(scope="module")
@@ -21,6 +22,30 @@ def arch_vessel(tmp_path_factory):
 def make_sim(arch_vessel, **kw):
     arch, vessel = arch_vessel
     return Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction, **kw)
+
+
+def test_the_tip_path_in_an_arch_hardly_depends_on_the_substep_count(arch_vessel):
+    # Validation case 13 in an arch: 25 control steps of full push with random twist, then 15 of
+    # random push and twist, friction 0.1 and the 2 N limit. The tip's path with 2 (the default)
+    # and 4 substeps per control step stays within 1 mm (measured 0.2-0.4 mm in types I, II, IV
+    # on 2026-12-18) of the path with the reference's 22 substeps.
+    def tip_path(substeps):
+        sim = make_sim(arch_vessel, substeps=substeps)
+        rng = np.random.default_rng(1)
+        path = []
+        for k in range(40):
+            sim.step(40.0 if k < 25 else rng.uniform(-10.0, 40.0), rng.uniform(-3.14, 3.14))
+            path.append(sim.tip_position)
+        return np.array(path), sim.inserted_length
+
+    reference, length = tip_path(22)
+    assert length > 150.0  # deep in the arch
+    for substeps in (2, 4):
+        path, inserted = tip_path(substeps)
+        assert inserted == pytest.approx(length)
+        deviation = np.linalg.norm(path - reference, axis=1)
+        assert deviation.max() < 1.0, (substeps, deviation.max())
+        assert deviation.mean() < 0.3, (substeps, deviation.mean())
 
 
 def test_insertion_follows_the_aorta_and_reports_contacts(arch_vessel):
@@ -164,89 +189,34 @@ def test_a_failed_step_raises_and_the_simulation_can_be_reset(arch_vessel):
     del sim
 
 
-class StatSum:
-    """Sums one entry of the statistics the env's simulation steps return (wraps sim.step)."""
-
-    def __init__(self, env, key):
-        self.total = 0
-        step = env.unwrapped.sim.step
-
-        def counting(*args, **kwargs):
-            stats = step(*args, **kwargs)
-            self.total += stats[key]
-            return stats
-        env.unwrapped.sim.step = counting
-
-
-def test_a_jammed_push_is_held_instead_of_failing():
-    """A recorded scenario (type I arch seed 1, the 2 N hand limit, forward-biased random
-    commands from default_rng(16)) in which a step fails even at the smallest bisection without
-    hold_when_stuck; with it the same step goes through holding the proximal end
-    (step()["held_substeps"] > 0). Snap damping is off in both runs (it rescues such steps first;
-    with it on the hold is rarely needed). If a core change makes the first run pass, refresh the
-    scenario. (Re-recorded 2026-12-17: on the AMD EPYC machine without AVX-512, where the
-    default_rng(18) scenario of the Intel AVX-512 machine no longer failed; then again for the
-    curved wall expansion, the sliding predictor and 4 substeps, which got the default_rng(49), (44)
-    and (19) scenarios through. The libm and kernel paths a CPU selects can move such knife-edge steps.)"""
-    from endoarch.envs import AorticArchNav
-
-    def run(hold):
-        env = AorticArchNav(arch_types=["I"], seeds=[1], width_scale=1.0, height_scale=1.0,
-                            max_episode_steps=80, max_insertion_force=2.0,  # recorded with the hand limit
-                            sim_options={"hold_when_stuck": hold, "snap_damping_rate": 0.0})
-        env.reset(seed=16)
-        rng = np.random.default_rng(16)
-        held = StatSum(env, "held_substeps")
-        while True:
-            _, _, term, trunc, info = env.step(np.array([rng.uniform(0.3, 1.0), rng.uniform(-1, 1)]))
-            if term or trunc:
-                return info, held.total
-
-    info, _ = run(False)
-    assert "sim_error" in info and info["steps"] == 60
-    info, held = run(True)
-    assert info["steps"] > 60 and held > 0  # the failing step went through (a later one may fail)
-
-
-def twist_and_push_commands(seed, n):
-    """Random command runs (1-7 repeats each) of a push at full, 60% or no speed with a twist:
-    a wire twisted while pushed into the arch, the load under which a J-tip whips round."""
-    rng = np.random.default_rng(seed)
-    commands = []
-    while len(commands) < n:
-        repeats = int(rng.integers(1, 8))
-        commands += [np.array([rng.choice([1.0, 0.6, 0.0]), rng.uniform(-1, 1)])] * repeats
-    return commands[:n]
+def test_a_substep_that_fails_at_every_bisection_is_held_instead_of_failing():
+    """hold_when_stuck redoes a substep that fails even at the smallest bisection holding the
+    proximal end. The jams it was made for (a tip that the push would drive through the wall) no
+    longer occur since the in-step multiplier update: 192 episodes of forward-biased random
+    commands in 8 type I arches, kinematic and 2 N pushes, snap damping and the hold off, had no
+    failed step (2026-12-18). A solver starved to a few Newton iterations stands in
+    (recorded_scenarios.STARVED_PUSH): an advancing substep fails at every bisection, a held one
+    converges. Re-record with tests/python/record_scenarios.py if that changes."""
+    steps, _, error = run_starved_push(STARVED_PUSH["seed"], False, STARVED_PUSH["max_newton_iterations"])
+    assert steps < 10 and "did not converge" in error, (
+        f"the starved push no longer fails early ({steps} steps): re-record with tests/python/record_scenarios.py")
+    steps, held, error = run_starved_push(STARVED_PUSH["seed"], True, STARVED_PUSH["max_newton_iterations"])
+    assert steps == 30 and held > 0, (steps, held, error)
 
 
 def test_a_snapping_twisted_wire_is_damped_instead_of_failing():
-    """A recorded scenario (type I arch seed 4 at scale 1, env seed 4, twist_and_push_commands(9)):
-    without snap damping the 82nd step fails at every bisection (the snapping wire has no
-    equilibrium near its start, and the iterates throw a collision point through the wall);
-    with it (the default) the step goes through with damped substeps. If a core change makes the
-    first run pass, refresh the scenario. (Re-recorded 2026-12-17 for the curved wall expansion,
-    which got the scripted-expert twist scenario of before through without damping, then for 4
-    substeps per control step.)"""
-    from endoarch.envs import AorticArchNav
-
-    actions = twist_and_push_commands(9, 82)
-
-    def run(rate):
-        env = AorticArchNav(arch_types=["I"], seeds=[4], width_scale=1.0, height_scale=1.0, mode="eval",
-                            max_insertion_force=2.0, max_episode_steps=len(actions),
-                            sim_options={"snap_damping_rate": rate})
-        env.reset(seed=4)
-        damped = StatSum(env, "damped_substeps")
-        for a in actions:
-            _, _, term, trunc, info = env.step(a)
-            if term or trunc:
-                break
-        return info, damped.total
-
-    info, _ = run(0.0)
-    assert info["steps"] == len(actions) and "through the vessel wall" in info.get("sim_error", "")
-    info, damped = run(1e4)
-    assert "sim_error" not in info and info["steps"] == len(actions) and damped > 0
+    """A recorded scenario (recorded_scenarios.TWISTED_PUSH: type I arch seed 4 at scale 1,
+    twist_and_push_commands): without snap damping a step fails at every bisection (the snapping
+    wire has no equilibrium near its start, and the iterates throw a collision point through the
+    wall); with it (the default) the step goes through with damped substeps. If a core change makes
+    the first run pass, re-record with tests/python/record_scenarios.py."""
+    seed, fail_step = TWISTED_PUSH["seed"], TWISTED_PUSH["fail_step"]
+    info, _ = run_twisted_push(seed, fail_step, 0.0)
+    assert info["steps"] == fail_step and "through the vessel wall" in info.get("sim_error", ""), (
+        f"the recorded twisted push no longer fails at step {fail_step} ({info['steps']} steps, "
+        f"{info.get('sim_error', 'no error')}): re-record with tests/python/record_scenarios.py")
+    info, damped = run_twisted_push(seed, fail_step, 1e4)
+    assert "sim_error" not in info and info["steps"] == fail_step and damped > 0
 
 
 def test_negative_snap_damping_is_rejected(arch_vessel):
