@@ -46,10 +46,11 @@ def episode(job: tuple) -> dict:
     from endoarch import control
     from endoarch.envs import AorticArchNav
 
-    name, seed, steps, cache_dir = job
+    name, seed, steps, cache_dir, substeps = job
     env_kw, expert, expert_kw = CONFIGS[name]
+    sim_options = {"substeps": substeps} if substeps else None
     env = AorticArchNav(arch_types=["I"], seeds=[seed], width_scale=1.0, height_scale=1.0, mode="eval",
-                        max_episode_steps=steps, cache_dir=cache_dir, **env_kw)
+                        max_episode_steps=steps, cache_dir=cache_dir, sim_options=sim_options, **env_kw)
     ctrl = getattr(control, expert)(**expert_kw)
     t0 = time.perf_counter()
     info = control.run_expert_episode(env, seed, controller=ctrl)
@@ -67,13 +68,14 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     ap.add_argument("--cache-dir", default=None, help="mesh cache (default: the anatomy package's)")
+    ap.add_argument("--substeps", type=int, default=None, help="per control step (default: the Simulation's)")
     args = ap.parse_args()
     seeds = list(range(*args.seeds))
     results = {}
     t0 = time.perf_counter()
     with Pool(args.workers) as pool:
         for name in args.configs:
-            rows = pool.map(episode, [(name, s, args.steps, args.cache_dir) for s in seeds])
+            rows = pool.map(episode, [(name, s, args.steps, args.cache_dir, args.substeps) for s in seeds])
             reached = [r for r in rows if r["success"]]
             in_budget = sum(r["steps"] <= BUDGET for r in reached)
             per_branch = {b: f"{sum(r['success'] for r in rows if r['branch'] == b)}/{n}"
@@ -94,6 +96,7 @@ def main() -> None:
                   f"{sum(r['seconds'] for r in rows) / len(rows):.0f} s per episode; "
                   f"{time.perf_counter() - t0:.0f} s so far", flush=True)
     print(json.dumps({"benchmark": "expert_reach", "arch_type": "I", "seeds": args.seeds, "steps": args.steps,
+                      "substeps": args.substeps,
                       "results": results}))
 
 

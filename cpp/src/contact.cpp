@@ -46,12 +46,17 @@ double VesselWall::outside_reach() const { return sdf_->band_outside(); }
 Mat3 Wall::curvature(const Vec3& p, const Vec3& n) const {
   // dn/dp by central differences (n = grad d / |grad d| and |grad d| = 1 for a distance, so this
   // is the Hessian of d up to the sampling), symmetrised and projected on the tangent plane.
+  // Only its tangential columns survive the projection, P sym(K) P = P sym(K P) P, so the
+  // differences run along two tangents t1, t2 (four samples, not six): K P = sum_j (K t_j) t_j^T.
   const double h = curvature_step();
-  Mat3 k;
-  for (int j = 0; j < 3; ++j) {
-    const WallSample a = sample(p + h * Vec3::Unit(j)), b = sample(p - h * Vec3::Unit(j));
+  const int least = n.cwiseAbs().minCoeff() == std::abs(n.x()) ? 0 : (n.cwiseAbs().minCoeff() == std::abs(n.y()) ? 1 : 2);
+  const Vec3 t1 = n.cross(Vec3::Unit(least)).normalized();
+  const Vec3 t2 = n.cross(t1);
+  Mat3 k = Mat3::Zero();
+  for (const Vec3& t : {t1, t2}) {
+    const WallSample a = sample(p + h * t), b = sample(p - h * t);
     if (!a.valid || !b.valid) return Mat3::Zero();
-    k.col(j) = (a.normal - b.normal) / (2.0 * h);
+    k += ((a.normal - b.normal) / (2.0 * h)) * t.transpose();
   }
   const Mat3 pt = Mat3::Identity() - n * n.transpose();
   k = pt * (0.5 * (k + k.transpose())) * pt;

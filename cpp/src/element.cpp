@@ -687,12 +687,13 @@ ENDOARCH_INLINE bool energy_body(const ElementParams* const* p, const Vec3* x, c
 
 template <class V, bool kShuffle>
 ENDOARCH_INLINE bool batch_body(const ElementParams* const* p, const Vec3* x, const Quat* q, Vec6* gradient,
-                                Mat6* diag, Mat6* lower, ElementChord* chord) {
+                                Mat6* diag, Mat6* lower, ElementChord* chord, double* energy) {
   constexpr int N = lane_count<V>;
   ElementInput<V> in;
   gather_input(p, x, q, in);
   ElementBatch<N> out;
   if (!element_kernel(in, diag != nullptr, out)) return false;
+  if (energy) std::memcpy(energy, out.energy, sizeof out.energy);
   double* g0[N];
   double* g1[N];
   double* c[N];
@@ -725,8 +726,8 @@ ENDOARCH_INLINE bool batch_body(const ElementParams* const* p, const Vec3* x, co
 // One clone per instruction set: AVX-512 takes 8 elements, AVX and the baseline 4.
 #define ENDOARCH_ELEMENT_CLONES(ATTR, SUFFIX, V, SHUFFLE)                                                      \
   ATTR bool batch_##SUFFIX(const ElementParams* const* p, const Vec3* x, const Quat* q, Vec6* gradient, \
-                           Mat6* diag, Mat6* lower, ElementChord* chord) {                              \
-    return batch_body<V, SHUFFLE>(p, x, q, gradient, diag, lower, chord);                                      \
+                           Mat6* diag, Mat6* lower, ElementChord* chord, double* energy) {              \
+    return batch_body<V, SHUFFLE>(p, x, q, gradient, diag, lower, chord, energy);                              \
   }                                                                                                     \
   ATTR bool energy_##SUFFIX(const ElementParams* const* p, const Vec3* x, const Quat* q, double* energy) { \
     return energy_body<V>(p, x, q, energy);                                                             \
@@ -750,11 +751,16 @@ Vec3 log_quat(const Quat& qin) {
 }
 
 Quat exp_quat(const Vec3& theta) {
-  const double angle = theta.norm();
-  if (angle < 1e-12) {
-    Quat q(1.0, 0.5 * theta.x(), 0.5 * theta.y(), 0.5 * theta.z());
-    return q.normalized();
+  // Below 0.1 rad (the Newton steps and substep increments, nearly always) the series of
+  // cos(a/2) and sin(a/2)/a to a^8 instead of sqrt, sin and cos: the first omitted term is below
+  // 1e-19 relative.
+  const double a2 = theta.squaredNorm();
+  if (a2 < 1e-2) {
+    const double c = 1.0 - a2 / 8.0 * (1.0 - a2 / 48.0 * (1.0 - a2 / 120.0 * (1.0 - a2 / 224.0)));
+    const double s = 0.5 * (1.0 - a2 / 24.0 * (1.0 - a2 / 80.0 * (1.0 - a2 / 168.0 * (1.0 - a2 / 288.0))));
+    return Quat(c, s * theta.x(), s * theta.y(), s * theta.z());
   }
+  const double angle = std::sqrt(a2);
   const double s = std::sin(0.5 * angle) / angle;
   return Quat(std::cos(0.5 * angle), s * theta.x(), s * theta.y(), s * theta.z());
 }
@@ -839,12 +845,12 @@ int element_batch_size() {
 }
 
 bool element_accumulate_batch(int count, const ElementParams* const* params, const Vec3* x, const Quat* q,
-                              Vec6* gradient, Mat6* diag, Mat6* lower, ElementChord* chord) {
+                              Vec6* gradient, Mat6* diag, Mat6* lower, ElementChord* chord, double* energy) {
 #if ENDOARCH_AVX_DISPATCH
-  if (count == 8 && cpu_has_avx512()) return batch_avx512(params, x, q, gradient, diag, lower, chord);
-  if (count == 4 && cpu_has_avx()) return batch_avx(params, x, q, gradient, diag, lower, chord);
+  if (count == 8 && cpu_has_avx512()) return batch_avx512(params, x, q, gradient, diag, lower, chord, energy);
+  if (count == 4 && cpu_has_avx()) return batch_avx(params, x, q, gradient, diag, lower, chord, energy);
 #endif
-  if (count == 4) return batch_baseline(params, x, q, gradient, diag, lower, chord);
+  if (count == 4) return batch_baseline(params, x, q, gradient, diag, lower, chord, energy);
   throw std::invalid_argument("element_accumulate_batch: count must be 4 or element_batch_size()");
 }
 

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <type_traits>
@@ -84,6 +85,7 @@ RodSystem::RodSystem(RodModel model) : model_(std::move(model)) {
   solve_in_.assign(n, Vec6::Zero());
   solve_out_.assign(n, Vec6::Zero());
   chord_.resize(n - 1);
+  trial_chord_.resize(n - 1);
 }
 
 void RodSystem::start_increment() {
@@ -247,6 +249,7 @@ void RodSystem::set_wall(std::shared_ptr<const Wall> wall, const ContactParams& 
   points_ = std::move(points);
   contact_.assign(points_.size(), ContactState());
   samples_.assign(points_.size(), WallSample{0.0, Vec3::Zero(), false});
+  sample_point_.assign(points_.size(), Vec3::Constant(std::numeric_limits<double>::quiet_NaN()));  // none yet
   multiplier_backup_.assign(points_.size(), 0.0);
   point_abscissa_.resize(points_.size());
   for (size_t k = 0; k < points_.size(); ++k) {
@@ -271,7 +274,7 @@ void RodSystem::set_linearisation(size_t k, const Vec3& p, const WallSample& w) 
   if (!w.valid) return;
   st.lin_normal = w.normal;
   st.lin_distance = w.distance;
-  // only near the wall: the curvature takes six more samples
+  // only near the wall: the curvature takes four more samples
   if (contact_params_.curvature_range > 0.0 && w.distance - points_[k].radius < contact_params_.curvature_range)
     st.lin_curvature = wall_->curvature(p, w.normal);
   else st.lin_curvature.setZero();
@@ -292,7 +295,9 @@ int RodSystem::linearise_contacts() {
     st.lin_valid = false;
     if (!point_in_contact_range(k)) continue;
     const Vec3 p = collision_point_position(static_cast<int>(k));
-    const WallSample w = wall_->sample(p);
+    // The last substep's final wall check sampled the points where this one starts: the same
+    // query (the wall is immutable), so its answer is reused when the position is the same.
+    const WallSample w = sample_point_[k] == p ? samples_[k] : wall_->sample(p);
     set_linearisation(k, p, w);
     if (!w.valid && w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band
   }
@@ -332,6 +337,7 @@ int RodSystem::relinearise_missed(double penetration_tolerance, int& escaped) {
     const Vec3 p = collision_point_position(static_cast<int>(k));
     const WallSample w = wall_->sample(p);
     samples_[k] = w;
+    sample_point_[k] = p;
     const double gap = w.distance - points_[k].radius;
     const bool out = !w.valid && w.distance < 0.0;
     // (A point through the wall that its expansion places there too is pressed in by the penalty
@@ -491,7 +497,7 @@ void RodSystem::contacts(std::vector<ContactRecord>& out) const {
   }
 }
 
-bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
+bool RodSystem::assemble(double dt, double load_scale, bool with_hessian, double* merit_out) {
   const int n = model_.num_nodes;
   const int b0 = first_;  // node i <-> block i - b0
   // The elements write each block row they reach first (node k's from element k-1) and add to
@@ -500,10 +506,11 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
   if (with_hessian) hessian_.diag[0].setZero();
   Vec12 ge;
   Mat12 he;
+  double energy = 0.0;  // the merit, summed as merit() does
   auto one_element = [&](int e) {
-    element_energy_gradient_hessian(element(e), state_.position[e], state_.orientation[e],
-                                    state_.position[e + 1], state_.orientation[e + 1], ge,
-                                    with_hessian ? &he : nullptr, &chord_[e]);
+    energy += element_energy_gradient_hessian(element(e), state_.position[e], state_.orientation[e],
+                                              state_.position[e + 1], state_.orientation[e + 1], ge,
+                                              with_hessian ? &he : nullptr, &chord_[e]);
     gradient_[e] += ge.head<6>();
     gradient_[e + 1] = ge.tail<6>();
     if (with_hessian) {
@@ -517,13 +524,18 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
   int e = b0;
   ElementParams twisted[kMaxElementBatch];
   const ElementParams* params[kMaxElementBatch];
+  double batch_energy[kMaxElementBatch];
   for (const int batch : {element_batch_size(), 4})
     for (; e + batch <= n - 1; e += batch) {
       batch_params(e, batch, twisted, params);
-      if (!element_accumulate_batch(batch, params, &state_.position[e], &state_.orientation[e], &gradient_[e],
-                                    with_hessian ? &hessian_.diag[e - b0] : nullptr,
-                                    &hessian_.lower[e + 1 - b0], &chord_[e]))
-        for (int j = 0; j < batch; ++j) one_element(e + j);
+      if (element_accumulate_batch(batch, params, &state_.position[e], &state_.orientation[e], &gradient_[e],
+                                   with_hessian ? &hessian_.diag[e - b0] : nullptr, &hessian_.lower[e + 1 - b0],
+                                   &chord_[e], merit_out ? batch_energy : nullptr)) {
+        if (merit_out)
+          for (int j = 0; j < batch; ++j) energy += batch_energy[j];
+        continue;
+      }
+      for (int j = 0; j < batch; ++j) one_element(e + j);
     }
   for (; e < n - 1; ++e) one_element(e);
   if (wall_) {
@@ -531,9 +543,10 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
     Mat3 h;
     for (size_t k = 0; k < points_.size(); ++k) {
       const CollisionPoint& c = points_[k];
-      if (!point_in_contact_range(k)) continue;
+      if (!point_in_contact_range(k) || !contact_[k].lin_valid) continue;  // no wall within reach: no potential
       const double e0 = contact_potential(static_cast<int>(k), collision_point_position(static_cast<int>(k)), &g,
                                           with_hessian ? &h : nullptr);
+      energy += e0;
       if (e0 == 0.0) continue;
       const int e = c.element;
       const double w0 = 1.0 - c.t, w1 = c.t;
@@ -547,6 +560,7 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
     }
   }
   for (int i = b0; i < n; ++i) {
+    if (merit_out) add_node_potential(energy, i, dt, load_scale, state_.position[i], state_.orientation[i], theta_acc_[i]);
     const double m = model_.node_mass[i];
     const Vec3& inertia = model_.node_inertia[i];
     gradient_[i].head<3>() -= load_scale * (force_[i] + m * gravity_);
@@ -575,6 +589,7 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian) {
       }
     }
   }
+  if (merit_out) *merit_out = energy;
   bool finite = true;
   for (int i = b0; i < n; ++i) {
     const int k = i - b0;
@@ -683,25 +698,28 @@ double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x
   if (wall_)
     for (size_t k = 0; k < points_.size(); ++k) {
       const CollisionPoint& c = points_[k];
-      if (!point_in_contact_range(k)) continue;
+      if (!point_in_contact_range(k) || !contact_[k].lin_valid) continue;  // no wall within reach: no potential
       phi += contact_potential(static_cast<int>(k), (1.0 - c.t) * x[c.element] + c.t * x[c.element + 1], nullptr, nullptr);
     }
-  for (int i = first_; i < n; ++i) {
-    const double m = model_.node_mass[i];
-    phi -= load_scale * (force_[i] + m * gravity_).dot(x[i] - step_start_x_[i]);
-    if (moment_[i].squaredNorm() > 0.0)
-      phi -= load_scale * moment_[i].dot(log_quat(q[i] * step_start_q_[i].conjugate()));
-    if (dt > 0.0) {
-      const double h = dt;
-      const Vec3 a = x[i] - step_start_x_[i];
-      phi += 0.5 * m / (h * h) * (a - h * step_start_v_[i]).squaredNorm() + 0.5 * damping_rate * m / h * a.squaredNorm();
-      const Vec3 dw = theta[i] - h * step_start_w_[i];
-      const Vec3& inertia = model_.node_inertia[i];
-      phi += 0.5 / (h * h) * dw.dot(inertia.cwiseProduct(dw)) +
-             0.5 * damping_rate / h * theta[i].dot(inertia.cwiseProduct(theta[i]));
-    }
-  }
+  for (int i = first_; i < n; ++i) add_node_potential(phi, i, dt, load_scale, x[i], q[i], theta[i]);
   return phi;
+}
+
+void RodSystem::add_node_potential(double& phi, int i, double dt, double load_scale, const Vec3& x, const Quat& q,
+                                   const Vec3& theta) const {
+  const double m = model_.node_mass[i];
+  phi -= load_scale * (force_[i] + m * gravity_).dot(x - step_start_x_[i]);
+  if (moment_[i].squaredNorm() > 0.0)
+    phi -= load_scale * moment_[i].dot(log_quat(q * step_start_q_[i].conjugate()));
+  if (dt > 0.0) {
+    const double h = dt;
+    const Vec3 a = x - step_start_x_[i];
+    phi += 0.5 * m / (h * h) * (a - h * step_start_v_[i]).squaredNorm() + 0.5 * damping_rate * m / h * a.squaredNorm();
+    const Vec3 dw = theta - h * step_start_w_[i];
+    const Vec3& inertia = model_.node_inertia[i];
+    phi += 0.5 / (h * h) * dw.dot(inertia.cwiseProduct(dw)) +
+           0.5 * damping_rate / h * theta.dot(inertia.cwiseProduct(theta));
+  }
 }
 
 // The full Newton step with the nodes placed along the rotated chords: each element keeps its
@@ -747,11 +765,24 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     trial_theta_[i] = theta_acc_[i];
   }
   double phi_current = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
+  // The first trial of each line search is evaluated by assembling there: the merit comes with the
+  // gradient and Hessian (bit for bit merit()'s), which the next iteration then uses if the trial
+  // is accepted (most are), instead of a separate energy pass.
+  const auto swap_trial = [&] {
+    state_.position.swap(trial_x_);
+    state_.orientation.swap(trial_q_);
+    theta_acc_.swap(trial_theta_);
+    chord_.swap(trial_chord_);
+  };
+  bool assembled = false;  // gradient_, hessian_ and chord_ are those of the current iterate
   for (int it = 0; it < options.max_iterations; ++it) {
-    auto t0 = Clock::now();
-    const bool finite = assemble(dt, load_scale, true);
-    report.seconds_assembly += seconds_since(t0);
-    if (!finite) return SolveStatus::NonFinite;
+    if (!assembled) {
+      auto t0 = Clock::now();
+      const bool finite = assemble(dt, load_scale, true);
+      report.seconds_assembly += seconds_since(t0);
+      if (!finite) return SolveStatus::NonFinite;
+    }
+    assembled = false;
     if (!factor_and_solve(report)) return SolveStatus::LinearSolveFailed;
 
     double gd = 0.0, step_norm = 0.0;
@@ -776,7 +807,7 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     // The trials follow the rotated chords where that applies, scaled back by halves along that
     // path (the straight full step after a rejected chord-following one was never accepted:
     // 0 of 2958 in bench/step_timing.py).
-    const bool chords = chord_following_trial(1.0);
+    const bool chords = chord_following_trial(alpha);
     for (int bt = 0; bt <= options.max_backtracks + 1; ++bt) {
       if (bt > 0) {
         alpha *= 0.5;
@@ -791,9 +822,19 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
           trial_theta_[i] = theta_acc_[i] + alpha * delta_[i].tail<3>();
         }
       }
-      phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
-      if (std::isfinite(phi) && (phi - phi0 <= 1e-4 * alpha * gd || std::abs(gd) <= roundoff) && !tunnels()) {
+      bool finite = true;
+      if (bt == 0) {
+        swap_trial();  // assemble at the trial, then back (gradient_, hessian_, trial_chord_: the trial's)
+        auto t0 = Clock::now();
+        finite = assemble(dt, load_scale, true, &phi);
+        report.seconds_assembly += seconds_since(t0);
+        swap_trial();
+      } else {
+        phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
+      }
+      if (finite && std::isfinite(phi) && (phi - phi0 <= 1e-4 * alpha * gd || std::abs(gd) <= roundoff) && !tunnels()) {
         accepted = true;
+        assembled = bt == 0;
         break;
       }
     }
@@ -803,15 +844,20 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
       if (step_norm < options.stall_tolerance()) return SolveStatus::Converged;
       return SolveStatus::LineSearchFailed;
     }
-    state_.position.swap(trial_x_);
-    state_.orientation.swap(trial_q_);
-    theta_acc_.swap(trial_theta_);
+    if (assembled) {
+      swap_trial();  // the trial's chords come along
+    } else {
+      state_.position.swap(trial_x_);
+      state_.orientation.swap(trial_q_);
+      theta_acc_.swap(trial_theta_);
+    }
     phi_current = phi;
     ++report.iterations;
     // Dynamic steps follow the wall with the points that slid far: the potential changed, so
     // its value is recomputed and the iteration goes on.
     if (dt > 0.0 && wall_ && timed(report.seconds_wall, [&] { return follow_contacts(); }) > 0) {
       phi_current = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
+      assembled = false;  // the contact terms changed with the linearisations
       continue;
     }
     if (step_norm < options.step_tolerance) return SolveStatus::Converged;

@@ -153,6 +153,19 @@ TEST(Element, LogAndExpAreInverse) {
   EXPECT_LT(log_quat(Quat::Identity()).norm(), 1e-300);
 }
 
+TEST(Element, ExpMatchesTheAngleAxisRotationOnBothSidesOfItsSeries) {
+  // exp_quat takes a series below 0.1 rad and sin / cos above: both agree with Eigen's
+  // angle-axis quaternion to round-off, from 1e-9 rad to just above the switch.
+  const Vec3 axis = Vec3(0.3, -0.5, 0.81).normalized();
+  for (double angle : {1e-9, 1e-5, 1e-3, 0.03, 0.0999, 0.1, 0.1001, 0.5}) {
+    const Quat q = exp_quat(angle * axis);
+    const Quat ref(Eigen::AngleAxisd(angle, axis));
+    EXPECT_LT((q.coeffs() - ref.coeffs()).cwiseAbs().maxCoeff(), 3e-16) << angle;
+    EXPECT_NEAR(q.norm(), 1.0, 3e-16) << angle;
+  }
+  EXPECT_EQ(exp_quat(Vec3::Zero()).coeffs(), Quat::Identity().coeffs());
+}
+
 // The SIMD kernel for a batch of B elements (8 with AVX-512, else 4; ctest runs it once more
 // with ENDOARCH_NO_AVX512=1 and once with ENDOARCH_NO_AVX=1) assembles exactly (bit for bit) what
 // B one-element calls give, into the block rows of a chain; a batch with a relative rotation
@@ -201,8 +214,9 @@ TEST(Element, BatchKernelMatchesOneElementBitForBit) {
       std::vector<ElementChord> c(nb);
       std::vector<const ElementParams*> p(nb);
       for (int e = 0; e < nb; ++e) p[e] = &params[e];
-      std::vector<double> u(nb, -1.0);
-      const bool done = element_accumulate_batch(nb, p.data(), x.data(), q.data(), g.data(), d.data(), l.data(), c.data());
+      std::vector<double> u(nb, -1.0), ua(nb, -1.0);
+      const bool done =
+          element_accumulate_batch(nb, p.data(), x.data(), q.data(), g.data(), d.data(), l.data(), c.data(), ua.data());
       EXPECT_EQ(element_energy_batch(nb, p.data(), x.data(), q.data(), u.data()), done);
       if (large) {
         EXPECT_FALSE(done);
@@ -221,6 +235,7 @@ TEST(Element, BatchKernelMatchesOneElementBitForBit) {
         EXPECT_EQ(c[e].rm, c_ref[e].rm);
         EXPECT_EQ(c[e].db_dtheta, c_ref[e].db_dtheta);
         EXPECT_EQ(u[e], u_ref[e]) << "energy of element " << e;
+        EXPECT_EQ(ua[e], u_ref[e]) << "energy of element " << e << " from the assembly batch";
       }
       // without the Hessian: gradients and chords only
       std::vector<Vec6> g2(nb + 1, Vec6::Constant(0.25));

@@ -58,7 +58,7 @@ class Wall {
   // The wall's curvature at p, whose sample has the unit normal n: the symmetric Hessian of the
   // signed distance restricted to the tangent plane (negative along a concave wall, as inside a
   // tube). By default central differences of the sampled normals at p +- curvature_step() along
-  // the axes; zero where a neighbouring sample is not valid. Bounded to |K| <= kMaxWallCurvature.
+  // two tangents; zero where a neighbouring sample is not valid. Bounded to |K| <= kMaxWallCurvature.
   virtual Mat3 curvature(const Vec3& p, const Vec3& n) const;
   // Small against the lumen (0.1 mm by default, for smooth analytic walls); a mesh wall takes
   // about its facet size, which averages the flat facets into the curved wall they tessellate.

@@ -61,9 +61,11 @@ int element_batch_size();
 // blocks lower[0..B-1] (A_{k,k-1} of nodes e+1 .. e+B) and the chords chord[0..B-1] are written. params: the B elements'
 // constants; x, q: nodes e .. e+B. Returns false, having written nothing, when some element's
 // relative rotation exceeds 0.56 rad (beyond the series of the batched log map): the caller
-// then takes element_energy_gradient_hessian for these B elements.
+// then takes element_energy_gradient_hessian for these B elements. Unless energy is null, the B
+// elements' energies go to energy[0..B-1], bit for bit element_energy_batch's.
 bool element_accumulate_batch(int count, const ElementParams* const* params, const Vec3* x, const Quat* q,
-                              Vec6* gradient, Mat6* diag, Mat6* lower, ElementChord* chord);
+                              Vec6* gradient, Mat6* diag, Mat6* lower, ElementChord* chord,
+                              double* energy = nullptr);
 // The energies of elements e .. e+B-1 into energy[0..B-1] (element_strain's); false as above.
 bool element_energy_batch(int count, const ElementParams* const* params, const Vec3* x, const Quat* q,
                           double* energy);

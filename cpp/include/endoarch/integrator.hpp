@@ -164,8 +164,12 @@ class RodSystem {
   int check_node(int node) const;
   void start_increment();
   // Assemble gradient and Hessian at the current iterate. dt = 0: static. Returns false if
-  // anything is not finite.
-  bool assemble(double dt, double load_scale, bool with_hessian);
+  // anything is not finite. Unless merit_out is null it also gets the merit at the iterate, bit
+  // for bit merit()'s (the same terms summed in the same order).
+  bool assemble(double dt, double load_scale, bool with_hessian, double* merit_out = nullptr);
+  // Node i's load potential and incremental inertia/drag terms, added to phi (merit's order).
+  void add_node_potential(double& phi, int i, double dt, double load_scale, const Vec3& x, const Quat& q,
+                          const Vec3& theta) const;
   bool factor_and_solve(SolveReport& report);
   double merit(double dt, double load_scale, const std::vector<Vec3>& x,
                const std::vector<Quat>& q, const std::vector<Vec3>& theta) const;
@@ -214,7 +218,7 @@ class RodSystem {
   std::vector<Vec3> step_start_v_, step_start_w_;
   std::vector<Mat6> diag_backup_;
   RodState step_backup_;
-  std::vector<ElementChord> chord_;
+  std::vector<ElementChord> chord_, trial_chord_;  // the iterate's element chords; a trial's
   int first_ = 0;
   double rest_twist_ = 0.0;
   double predictor_slide_ = 0.0;
@@ -232,6 +236,7 @@ class RodSystem {
   std::vector<CollisionPoint> points_;
   std::vector<ContactState> contact_;
   std::vector<WallSample> samples_;  // relinearise_missed's wall samples, per point
+  std::vector<Vec3> sample_point_;   // where each was taken (NaN: none)
   std::vector<double> multiplier_backup_;  // the multipliers at the start of a dynamic step
   std::vector<double> point_abscissa_;
   double contact_min_abscissa_ = -1.0;
