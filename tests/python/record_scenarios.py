@@ -9,49 +9,42 @@ and prints the first that does, as the line to paste into recorded_scenarios.py.
 from __future__ import annotations
 
 import argparse
+import json
 
 import recorded_scenarios as rs
+
+
+def search(name: str, recorded: dict, candidates, check) -> None:
+    """check(**case) returns the case's recorded outcome (a dict merged into it) or None; the
+    recorded case is tried first, then the candidates in order."""
+    outcome = check(**{k: v for k, v in recorded.items() if k in candidates[0]})
+    if outcome is not None and {**recorded, **outcome} == recorded:
+        print(f"{name} {recorded} still reproduces")
+        return
+    for case in candidates:
+        outcome = check(**case)
+        print(f"  {name} {case}: {outcome if outcome is not None else 'no'}", flush=True)
+        if outcome is not None:
+            print(f"{name} = {json.dumps({**case, **outcome})}")
+            return
+    print(f"{name}: no candidate reproduces; widen the search")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-seed", type=int, default=60)
     args = ap.parse_args()
+    seeds = range(args.max_seed)
+    search("STARVED_PUSH", rs.STARVED_PUSH,
+           [{"seed": s, "max_newton_iterations": n} for n in (4, 3, 5, 6) for s in seeds],
+           lambda **case: {} if rs.starved_push_reproduces(**case) else None)
 
-    if rs.starved_push_reproduces(**rs.STARVED_PUSH):
-        print(f"STARVED_PUSH {rs.STARVED_PUSH} still reproduces")
-    else:
-        found = False
-        for iterations in (4, 3, 5, 6):
-            for seed in range(args.max_seed):
-                found = rs.starved_push_reproduces(seed, iterations)
-                print(f"  starved push seed {seed}, {iterations} iterations: {'yes' if found else 'no'}", flush=True)
-                if found:
-                    print(f'STARVED_PUSH = {{"seed": {seed}, "max_newton_iterations": {iterations}}}')
-                    break
-            if found:
-                break
-
-    step = rs.twisted_push_reproduces(rs.TWISTED_PUSH["seed"])
-    if step == rs.TWISTED_PUSH["fail_step"]:
-        print(f"TWISTED_PUSH {rs.TWISTED_PUSH} still reproduces")
-    else:
-        for seed in range(args.max_seed):
-            step = rs.twisted_push_reproduces(seed)
-            print(f"  twisted push seed {seed}: {'fails at step ' + str(step) if step else 'no'}", flush=True)
-            if step:
-                print(f'TWISTED_PUSH = {{"seed": {seed}, "fail_step": {step}}}')
-                break
-
-    if rs.push_limit_reproduces(rs.PUSH_LIMIT_LCCA["arch_seed"]):
-        print(f"PUSH_LIMIT_LCCA {rs.PUSH_LIMIT_LCCA} still reproduces")
-    else:
-        for seed in range(args.max_seed):
-            ok = rs.push_limit_reproduces(seed)
-            print(f"  push limit arch seed {seed}: {'yes' if ok else 'no'}", flush=True)
-            if ok:
-                print(f'PUSH_LIMIT_LCCA = {{"arch_seed": {seed}}}')
-                break
+    def twisted(seed):
+        step = rs.twisted_push_reproduces(seed)
+        return {"fail_step": step} if step else None
+    search("TWISTED_PUSH", rs.TWISTED_PUSH, [{"seed": s} for s in seeds], twisted)
+    search("PUSH_LIMIT_LCCA", rs.PUSH_LIMIT_LCCA, [{"arch_seed": s} for s in seeds],
+           lambda **case: {} if rs.push_limit_reproduces(**case) else None)
 
 
 if __name__ == "__main__":

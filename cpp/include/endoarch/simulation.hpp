@@ -24,8 +24,9 @@ namespace endoarch {
 struct SimulationOptions {
   // Per control step (2 = 67 ms each). The wire is quasi-static at these rates: over 40 control
   // steps of random pushes and twists in three arches (types I, II, IV), the tip stays within
-  // 0.35 mm of its path with 22 substeps (the reference's) at 2 substeps as at 4 (0.32-0.38 mm
-  // max, 0.07-0.10 mm mean; tests/python/test_sim_simulation.py checks one). Fewer substeps take
+  // 0.4 mm of its path with 22 substeps (the reference's) at 2 substeps as at 4 (0.29-0.36 mm
+  // max and 0.07-0.10 mm mean at 2, 0.37 mm max at 4; tests/python/test_sim_simulation.py checks
+  // one). Fewer substeps take
   // fewer Newton iterations per control step (bench/step_timing.py, type I arch, 2026-12-18: 24 at
   // 2, 34 at 4; 1.18 vs 1.62 ms median).
   int substeps = 2;
