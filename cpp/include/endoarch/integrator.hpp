@@ -59,7 +59,7 @@ struct SolveReport {
   int load_steps = 0;        // completed load steps
   int regularisations = 0;   // iterations whose Hessian had to be shifted to be positive definite
   int factorisations = 0;    // attempted factorisations (a regularised iteration takes several)
-  int backtracks = 0;        // line-search reductions (the chord-following trial counts as one try)
+  int backtracks = 0;        // line-search halvings of the step
   int multiplier_updates = 0;  // re-solves after raising the multipliers of pressed-in points
   double last_step_norm = 0.0;
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0;
@@ -110,9 +110,10 @@ class RodSystem {
   // On failure the state is restored to what it was before the call.
   // An indefinite Hessian is shifted (Levenberg-Marquardt); the search for the shift starts a
   // decade below the last one that worked, in this step or an earlier one (successive steps of a
-  // compressed wire need similar shifts; measured 60.5 -> 47.9 factorisations per control step in
-  // bench/step_timing.py). set_state, restore_state, reset_to_rest and forget_regularisation
-  // start it afresh: a step depends on the state and on the steps since the last of those.
+  // compressed wire need similar shifts; measured 60.5 -> 52.3 factorisations per control step in
+  // bench/step_timing.py with Simulation's reset at each control step). set_state, restore_state,
+  // reset_to_rest and forget_regularisation start it afresh: a step depends on the state and on
+  // the steps since the last of those.
   void forget_regularisation() { last_shift_ = kMinShift; }
   SolveReport solve_static(int load_steps, const NewtonOptions& options = NewtonOptions());
   SolveReport step(double dt, const NewtonOptions& options = NewtonOptions());
