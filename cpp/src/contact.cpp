@@ -49,7 +49,8 @@ Mat3 Wall::curvature(const Vec3& p, const Vec3& n) const {
   // Only its tangential columns survive the projection, P sym(K) P = P sym(K P) P, so the
   // differences run along two tangents t1, t2 (four samples, not six): K P = sum_j (K t_j) t_j^T.
   const double h = curvature_step();
-  const int least = n.cwiseAbs().minCoeff() == std::abs(n.x()) ? 0 : (n.cwiseAbs().minCoeff() == std::abs(n.y()) ? 1 : 2);
+  int least;  // the axis least aligned with n
+  n.cwiseAbs().minCoeff(&least);
   const Vec3 t1 = n.cross(Vec3::Unit(least)).normalized();
   const Vec3 t2 = n.cross(t1);
   Mat3 k = Mat3::Zero();

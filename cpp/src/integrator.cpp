@@ -772,7 +772,6 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     state_.position.swap(trial_x_);
     state_.orientation.swap(trial_q_);
     theta_acc_.swap(trial_theta_);
-    chord_.swap(trial_chord_);
   };
   bool assembled = false;  // gradient_, hessian_ and chord_ are those of the current iterate
   for (int it = 0; it < options.max_iterations; ++it) {
@@ -825,10 +824,12 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
       bool finite = true;
       if (bt == 0) {
         swap_trial();  // assemble at the trial, then back (gradient_, hessian_, trial_chord_: the trial's)
+        chord_.swap(trial_chord_);
         auto t0 = Clock::now();
         finite = assemble(dt, load_scale, true, &phi);
         report.seconds_assembly += seconds_since(t0);
         swap_trial();
+        chord_.swap(trial_chord_);
       } else {
         phi = merit(dt, load_scale, trial_x_, trial_q_, trial_theta_);
       }
@@ -844,13 +845,8 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
       if (step_norm < options.stall_tolerance()) return SolveStatus::Converged;
       return SolveStatus::LineSearchFailed;
     }
-    if (assembled) {
-      swap_trial();  // the trial's chords come along
-    } else {
-      state_.position.swap(trial_x_);
-      state_.orientation.swap(trial_q_);
-      theta_acc_.swap(trial_theta_);
-    }
+    swap_trial();
+    if (assembled) chord_.swap(trial_chord_);  // the trial's chords come along
     phi_current = phi;
     ++report.iterations;
     // Dynamic steps follow the wall with the points that slid far: the potential changed, so
