@@ -89,6 +89,7 @@ void bind_simulation(py::module_& m) {
              d["held_substeps"] = st.held_substeps;
              d["damped_substeps"] = st.damped_substeps;
              d["multiplier_updates"] = st.multiplier_updates;
+             d["contact_follows"] = st.contact_follows;
              d["seconds_assembly"] = st.seconds_assembly;
              d["seconds_factor"] = st.seconds_factor;
              d["seconds_solve"] = st.seconds_solve;

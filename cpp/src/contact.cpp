@@ -66,6 +66,14 @@ Mat3 Wall::curvature(const Vec3& p, const Vec3& n) const {
   return k;
 }
 
+double VesselWall::distance_lower_bound(const WallSample& w) const {
+  // A trilinear interpolant of exact distances at the grid nodes is a convex combination of
+  // values within a cell diagonal of the point: off by at most that diagonal. Inside beyond the
+  // band (not valid) the distance is at least the band.
+  const double error = exact_ ? 0.0 : std::sqrt(3.0) * sdf_->spacing();
+  return (w.distance > 0.0 ? std::min(w.distance, sdf_->band()) : w.distance) - error;
+}
+
 bool VesselWall::far_outside(const Vec3& p) const {
   const DistanceSample s = sdf_->sample(p);
   return !s.in_band && s.value < 0.0;

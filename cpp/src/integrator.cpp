@@ -71,6 +71,7 @@ RodSystem::RodSystem(RodModel model) : model_(std::move(model)) {
   clamp_start_.assign(n, Pose());
   hessian_.resize(n);
   btd_.resize(n);
+  btd_spare_.resize(n);
   gradient_.assign(n, Vec6::Zero());
   delta_.assign(n, Vec6::Zero());
   step_start_x_ = state_.position;
@@ -86,6 +87,8 @@ RodSystem::RodSystem(RodModel model) : model_(std::move(model)) {
   solve_out_.assign(n, Vec6::Zero());
   chord_.resize(n - 1);
   trial_chord_.resize(n - 1);
+  chord_step_.assign(n - 1, Vec3::Zero());
+  trial_chord_vector_.assign(n - 1, Vec3::Zero());
 }
 
 void RodSystem::start_increment() {
@@ -200,6 +203,7 @@ void RodSystem::set_active_begin(int first) {
   // vectors keep their capacity: no allocation after construction
   hessian_.resize(model_.num_nodes - first_);
   btd_.resize(model_.num_nodes - first_);
+  btd_spare_.resize(model_.num_nodes - first_);
 }
 
 void RodSystem::set_rest_twist(double angle) {
@@ -238,6 +242,13 @@ void RodSystem::set_node_pose(int node, const Pose& pose, const Vec3& velocity) 
   state_.angular_velocity[node].setZero();
 }
 
+void RodSystem::set_node_velocity(int node, const Vec3& velocity, const Vec3& angular_velocity) {
+  check_node(node);
+  if (!velocity.allFinite() || !angular_velocity.allFinite()) throw std::invalid_argument("node velocity must be finite");
+  state_.velocity[node] = velocity;
+  state_.angular_velocity[node] = angular_velocity;
+}
+
 void RodSystem::set_wall(std::shared_ptr<const Wall> wall, const ContactParams& params,
                          std::vector<CollisionPoint> points) {
   params.validate();
@@ -271,6 +282,8 @@ void RodSystem::set_linearisation(size_t k, const Vec3& p, const WallSample& w) 
   ContactState& st = contact_[k];
   st.lin_point = p;
   st.lin_valid = w.valid;
+  // far_outside(q) needs a distance below -outside_reach() at q, and the distance is 1-Lipschitz
+  st.lin_reach = wall_->outside_reach() + std::max(0.0, wall_->distance_lower_bound(w));
   if (!w.valid) return;
   st.lin_normal = w.normal;
   st.lin_distance = w.distance;
@@ -304,13 +317,45 @@ int RodSystem::linearise_contacts() {
   return escaped;
 }
 
-int RodSystem::follow_contacts() {
+int RodSystem::follow_contacts(bool update_assembly, double& merit_change) {
   // Inside a dynamic Newton solve: points that moved more than kFollowDistance from where the wall
   // was last sampled for them get a fresh sample (a snapping shaft slides millimetres along a
   // curved wall within one substep, past what one tangent plane describes). Cheap: a distance test
   // per point, an SDF sample only for the points that moved.
-  constexpr double kFollowDistance = 1.5e-3;  // above a substep's insertion at full speed (1.33 mm)
+  // Only those points' contact terms change: merit_change gets the change of the merit, and with
+  // update_assembly their old terms in gradient_ and hessian_ are replaced by the new ones (as a
+  // full assembly would give them, up to round-off; measured, a full assembly and energy pass
+  // after each of the ~5 follows per control step cost 6% of the step). A point on a node with
+  // fixed DOFs leaves the assembly stale: the return value is then negative (its magnitude the
+  // count), and the caller re-assembles.
+  constexpr double kFollowDistance = 1.5e-3;  // about a substep's insertion at full speed (2.67 mm)
+  const int b0 = first_;
   int changed = 0;
+  bool stale = false;
+  Vec3 g;
+  Mat3 h;
+  // one point's terms, added with the sign given (the clamped rows stay as the assembly set them)
+  const auto add_terms = [&](size_t k, const Vec3& p, double sign) {
+    const double e0 = contact_potential(static_cast<int>(k), p, &g, update_assembly ? &h : nullptr);
+    if (!update_assembly || e0 == 0.0) return e0;
+    const CollisionPoint& c = points_[k];
+    const int e = c.element;
+    if (fixed_dofs_[e] || fixed_dofs_[e + 1]) {
+      stale = true;
+      return e0;
+    }
+    const double w0 = 1.0 - c.t, w1 = c.t;
+    if (!clamped_[e]) {
+      gradient_[e].head<3>() += (sign * w0) * g;
+      hessian_.diag[e - b0].topLeftCorner<3, 3>() += (sign * w0 * w0) * h;
+    }
+    if (!clamped_[e + 1]) {
+      gradient_[e + 1].head<3>() += (sign * w1) * g;
+      hessian_.diag[e + 1 - b0].topLeftCorner<3, 3>() += (sign * w1 * w1) * h;
+    }
+    if (!clamped_[e] && !clamped_[e + 1]) hessian_.lower[e + 1 - b0].topLeftCorner<3, 3>() += (sign * w0 * w1) * h;
+    return e0;
+  };
   for (size_t k = 0; k < points_.size(); ++k) {
     if (!point_in_contact_range(k)) continue;
     ContactState& st = contact_[k];
@@ -318,10 +363,16 @@ int RodSystem::follow_contacts() {
     if ((p - st.lin_point).squaredNorm() < kFollowDistance * kFollowDistance) continue;
     const WallSample w = wall_->sample(p);
     // invalid: far inside (no wall within reach) or escaped (caught by the final check)
-    changed += (w.valid || st.lin_valid) ? 1 : 0;
+    if (!(w.valid || st.lin_valid)) {
+      set_linearisation(k, p, w);  // (no potential before or after)
+      continue;
+    }
+    ++changed;
+    const double before = add_terms(k, p, -1.0);
     set_linearisation(k, p, w);
+    merit_change += add_terms(k, p, 1.0) - before;
   }
-  return changed;
+  return stale ? -changed : changed;
 }
 
 int RodSystem::relinearise_missed(double penetration_tolerance, int& escaped) {
@@ -354,15 +405,17 @@ int RodSystem::relinearise_missed(double penetration_tolerance, int& escaped) {
 }
 
 bool RodSystem::trial_tunnels() const {
-  // Only points that moved farther than the wall's outside reach since their linearisation can
-  // have got beyond it (they started inside or within reach); a distance test for the others.
+  // Only points that moved farther than the wall's outside reach plus their distance from the
+  // wall since their linearisation can have got beyond it (ContactState::lin_reach); a distance
+  // test for the others (measured: 70% fewer field samples here than with the reach alone, 2% of
+  // the step).
   // A point already beyond it in the current iterate (the predictor can put it there) does not
   // count: no trial could help that.
-  const double reach = wall_->outside_reach();
   for (size_t k = 0; k < points_.size(); ++k) {
     if (!point_in_contact_range(k)) continue;
     const CollisionPoint& c = points_[k];
     const Vec3 p = (1.0 - c.t) * trial_x_[c.element] + c.t * trial_x_[c.element + 1];
+    const double reach = contact_[k].lin_reach;
     if ((p - contact_[k].lin_point).squaredNorm() < reach * reach) continue;
     if (wall_->far_outside(p) && !wall_->far_outside(collision_point_position(static_cast<int>(k)))) return true;
   }
@@ -614,13 +667,19 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian, double
     }
     finite = finite && gradient_[i].allFinite();
   }
-  if (with_hessian)
-    for (int k = 0; k < hessian_.size() && finite; ++k)
-      finite = all_finite(hessian_.diag[k].data(), 36) && (k == 0 || all_finite(hessian_.lower[k].data(), 36));
+  // The Hessian's entries are checked only where the factorisation needs it (factor_and_solve):
+  // the block factorisation fails on any entry that is not finite.
+  if (with_hessian && linear_solver == LinearSolverKind::Cholmod) finite = finite && hessian_finite();
   return finite;
 }
 
-bool RodSystem::factor_and_solve(SolveReport& report) {
+bool RodSystem::hessian_finite() const {
+  for (int k = 0; k < hessian_.size(); ++k)
+    if (!all_finite(hessian_.diag[k].data(), 36) || (k > 0 && !all_finite(hessian_.lower[k].data(), 36))) return false;
+  return true;
+}
+
+SolveStatus RodSystem::factor_and_solve(SolveReport& report) {
   const int n = model_.num_nodes;
   const int b0 = first_;
   const int blocks = n - b0;
@@ -635,25 +694,66 @@ bool RodSystem::factor_and_solve(SolveReport& report) {
   };
   auto t0 = Clock::now();
   bool ok = factor();
+  // A NaN or inf in the blocks fails the factorisation (its pivots are not finite): told apart from
+  // an indefinite Hessian only then (checking every assembly cost 2% of the step).
+  if (!ok && linear_solver == LinearSolverKind::BlockTridiagonal && !hessian_finite()) {
+    report.seconds_factor += seconds_since(t0);
+    return SolveStatus::NonFinite;
+  }
   if (!ok) {
     // Indefinite Hessian (e.g. a compressed wire past buckling): shift the diagonal by a growing
     // fraction of itself (Levenberg-Marquardt) until it is positive definite.
     // The search starts a decade below the shift that last worked (forget_regularisation): successive
     // iterations of a compressed wire need similar shifts, and each failed try costs a (partial)
     // factorisation.
+    // The shift taken is the smallest of the decades tau_j = tau_0 10^j (tau_0 as above, up to
+    // 1e6) that factorises: a larger shift of a positive definite matrix stays positive definite,
+    // so the search may start anywhere and walk down while it succeeds, or up while it fails. The
+    // first regularisation of a control step starts at 1e-2 (where most such searches ended:
+    // 1e-3 to 1 in bench/step_timing.py) instead of climbing from 1e-8, a (partial) factorisation
+    // per decade; later ones start at tau_0, a decade below the last shift.
     ++report.regularisations;
     for (int k = 0; k < blocks; ++k) diag_backup_[k] = hessian_.diag[k];
-    for (double tau = std::max(kMinShift, 0.1 * last_shift_); tau <= 1e6 && !ok; tau *= 10.0) {
+    double taus[kMaxShiftDecades] = {};
+    int decades = 0;
+    for (double tau = std::max(kMinShift, 0.1 * last_shift_); tau <= 1e6 && decades < kMaxShiftDecades; tau *= 10.0)
+      taus[decades++] = tau;
+    const auto factor_shifted = [&](double tau) {
       for (int k = 0; k < blocks; ++k) {
         hessian_.diag[k] = diag_backup_[k];
         for (int c = 0; c < 6; ++c) hessian_.diag[k](c, c) += tau * std::abs(diag_backup_[k](c, c)) + 1e-300;
       }
-      ok = factor();
-      if (ok) last_shift_ = tau;
+      return factor();
+    };
+    int j = 0;
+    if (last_shift_ == kMinShift)
+      while (j + 1 < decades && taus[j] < 1e-2 * (1.0 - 1e-9)) ++j;
+    int smallest_ok = -1;  // the smallest decade known to factorise
+    if (factor_shifted(taus[j])) {
+      smallest_ok = j;
+      const bool spare = linear_solver == LinearSolverKind::BlockTridiagonal;
+      for (; j > 0; --j) {
+        if (spare) std::swap(btd_, btd_spare_);  // the spare keeps the factorisation that worked
+        if (!factor_shifted(taus[j - 1])) {
+          if (spare) std::swap(btd_, btd_spare_);
+          else factor_shifted(taus[j]);
+          break;
+        }
+        smallest_ok = j - 1;
+      }
+    } else {
+      while (++j < decades)
+        if (factor_shifted(taus[j])) {
+          smallest_ok = j;
+          break;
+        }
     }
+    // (the diagonal stays shifted by the last try; the solve uses the factorisation only)
+    ok = smallest_ok >= 0;
+    if (ok) last_shift_ = taus[smallest_ok];
   }
   report.seconds_factor += seconds_since(t0);
-  if (!ok) return false;
+  if (!ok) return SolveStatus::LinearSolveFailed;
   t0 = Clock::now();
   if (linear_solver == LinearSolverKind::Cholmod)
     cholmod_.solve(solve_in_, solve_out_);
@@ -664,8 +764,8 @@ bool RodSystem::factor_and_solve(SolveReport& report) {
   for (int i = n - 1; i >= b0; --i) delta_[i] = solve_out_[i - b0];
   for (int i = 0; i < b0; ++i) delta_[i].setZero();
   for (int i = b0; i < n; ++i)
-    if (!delta_[i].allFinite()) return false;
-  return true;
+    if (!delta_[i].allFinite()) return SolveStatus::LinearSolveFailed;
+  return SolveStatus::Converged;
 }
 
 double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x,
@@ -729,7 +829,7 @@ void RodSystem::add_node_potential(double& phi, int i, double dt, double load_sc
 // stretch energy dwarfs the bending energy and cripples the line search. The correction is second
 // order in the step, so Newton's local quadratic convergence is kept.
 // Applies only with at most one clamped node (the chain is integrated from it).
-bool RodSystem::chord_following_trial(double alpha) {
+int RodSystem::prepare_chord_trials() {
   const int n = model_.num_nodes;
   int root = first_, clamps = 0;
   for (int i = first_; i < n; ++i)
@@ -737,22 +837,43 @@ bool RodSystem::chord_following_trial(double alpha) {
       if (clamped_[i]) root = i;
       clamps += clamped_[i] ? 1 : 2;  // fixed DOFs: the chain cannot be integrated freely
     }
-  if (clamps > 1) return false;
-  for (int i = first_; i < n; ++i) {
-    trial_q_[i] = (state_.orientation[i] * exp_quat(alpha * delta_[i].tail<3>())).normalized();
-    trial_theta_[i] = theta_acc_[i] + alpha * delta_[i].tail<3>();
-  }
-  trial_x_[root] = state_.position[root] + alpha * delta_[root].head<3>();
-  auto chord = [&](int e) -> Vec3 {
+  if (clamps > 1) return -1;
+  // The chords' change per unit step (the line search's trials scale it: one pass per iteration)
+  for (int e = first_; e < n - 1; ++e) {
     const ElementChord& c = chord_[e];
     Vec6 dth;
     dth << delta_[e].tail<3>(), delta_[e + 1].tail<3>();
-    const Vec3 b = c.b + alpha * (c.rm.transpose() * (delta_[e + 1].head<3>() - delta_[e].head<3>()) + c.db_dtheta * dth);
-    return mid_frame(trial_q_[e], trial_q_[e + 1]) * b;
-  };
-  for (int i = root + 1; i < n; ++i) trial_x_[i] = trial_x_[i - 1] + chord(i - 1);
-  for (int i = root - 1; i >= first_; --i) trial_x_[i] = trial_x_[i + 1] - chord(i);
-  return true;
+    chord_step_[e] = c.rm.transpose() * (delta_[e + 1].head<3>() - delta_[e].head<3>()) + c.db_dtheta * dth;
+  }
+  return root;
+}
+
+void RodSystem::chord_following_trial(int root, double alpha) {
+  const int n = model_.num_nodes;
+  // (Measured: the divisions of the normalisations were most of this function's time; one
+  // division per quaternion instead of four, and none of the square roots for the midpoint frames.)
+  for (int i = first_; i < n; ++i) {
+    Quat q = state_.orientation[i] * exp_quat(alpha * delta_[i].tail<3>());
+    q.coeffs() *= 1.0 / std::sqrt(q.coeffs().squaredNorm());
+    trial_q_[i] = q;
+    trial_theta_[i] = theta_acc_[i] + alpha * delta_[i].tail<3>();
+  }
+  // the rotated chords first (independent), then the chain (a serial sum only)
+  for (int e = first_; e < n - 1; ++e) {
+    const Quat& q0 = trial_q_[e];
+    const Quat& q1 = trial_q_[e + 1];
+    // mid_frame(q0, q1) = m / |m| with m = q0 +- q1; m rotates v to |m|^2 R_m v, so R_m v is
+    // v + (2 / |m|^2) (w u x v + u x (u x v)) with (w, u) = m: no square root needed.
+    const double sign = q0.dot(q1) < 0.0 ? -1.0 : 1.0;
+    const Vec3 u = q0.vec() + sign * q1.vec();
+    const double w = q0.w() + sign * q1.w();
+    const Vec3 v = chord_[e].b + alpha * chord_step_[e];
+    const Vec3 uv = u.cross(v);
+    trial_chord_vector_[e] = v + (2.0 / (w * w + u.squaredNorm())) * (w * uv + u.cross(uv));
+  }
+  trial_x_[root] = state_.position[root] + alpha * delta_[root].head<3>();
+  for (int i = root + 1; i < n; ++i) trial_x_[i] = trial_x_[i - 1] + trial_chord_vector_[i - 1];
+  for (int i = root - 1; i >= first_; --i) trial_x_[i] = trial_x_[i + 1] - trial_chord_vector_[i];
 }
 
 SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions& options,
@@ -774,7 +895,9 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     theta_acc_.swap(trial_theta_);
   };
   bool assembled = false;  // gradient_, hessian_ and chord_ are those of the current iterate
+  double newton_step = 0.0;  // the last iteration's step if it was a plain Newton step (else 0)
   for (int it = 0; it < options.max_iterations; ++it) {
+    const int regularisations = report.regularisations;
     if (!assembled) {
       auto t0 = Clock::now();
       const bool finite = assemble(dt, load_scale, true);
@@ -782,7 +905,7 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
       if (!finite) return SolveStatus::NonFinite;
     }
     assembled = false;
-    if (!factor_and_solve(report)) return SolveStatus::LinearSolveFailed;
+    if (const SolveStatus linear = factor_and_solve(report); linear != SolveStatus::Converged) return linear;
 
     double gd = 0.0, step_norm = 0.0;
     for (int i = first_; i < n; ++i) {
@@ -806,15 +929,16 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     // The trials follow the rotated chords where that applies, scaled back by halves along that
     // path (the straight full step after a rejected chord-following one was never accepted:
     // 0 of 2958 in bench/step_timing.py).
-    const bool chords = chord_following_trial(alpha);
+    const int chord_root = prepare_chord_trials();
+    const bool chords = chord_root >= 0;
     for (int bt = 0; bt <= options.max_backtracks + 1; ++bt) {
       if (bt > 0) {
         alpha *= 0.5;
         ++report.backtracks;
       }
-      if (chords && bt > 0) {
-        chord_following_trial(alpha);
-      } else if (!chords) {
+      if (chords) {
+        chord_following_trial(chord_root, alpha);
+      } else {
         for (int i = first_; i < n; ++i) {
           trial_x_[i] = state_.position[i] + alpha * delta_[i].head<3>();
           trial_q_[i] = (state_.orientation[i] * exp_quat(alpha * delta_[i].tail<3>())).normalized();
@@ -850,13 +974,37 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     phi_current = phi;
     ++report.iterations;
     // Dynamic steps follow the wall with the points that slid far: the potential changed, so
-    // its value is recomputed and the iteration goes on.
-    if (dt > 0.0 && wall_ && timed(report.seconds_wall, [&] { return follow_contacts(); }) > 0) {
-      phi_current = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
-      assembled = false;  // the contact terms changed with the linearisations
-      continue;
+    // the merit and (when it is the accepted trial's) the assembly are updated, and the iteration
+    // goes on.
+    if (dt > 0.0 && wall_) {
+      double merit_change = 0.0;
+      const bool update = assembled && options.update_followed_contacts;
+      const int followed = timed(report.seconds_wall, [&] { return follow_contacts(update, merit_change); });
+      if (followed != 0) {
+        ++report.follows;
+        if (options.update_followed_contacts) {
+          phi_current += merit_change;
+        } else {
+          phi_current = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
+          assembled = false;
+        }
+        if (followed < 0) assembled = false;
+        newton_step = 0.0;
+        continue;
+      }
     }
     if (step_norm < options.step_tolerance) return SolveStatus::Converged;
+    // Two plain Newton steps in a row (full, unshifted, the potential unchanged) in the quadratic
+    // regime (below 1e-3 and at least halving): the next would be about C s^2 with
+    // C = s / s_prev^2. Below the tolerance, this iterate is as converged as the next would be
+    // by the test above, and that iteration is saved (measured over 8 arches in
+    // bench/step_timing.py's scenario: 18.9 -> 17.0 iterations per control step; the tip paths
+    // against 22 substeps as accurate as before, 0.27-0.34 mm at most, 0.09 mm mean).
+    const bool plain = alpha == 1.0 && report.regularisations == regularisations;
+    if (plain && newton_step > 0.0 && step_norm < 1e-3 && step_norm < 0.5 * newton_step &&
+        step_norm * step_norm * step_norm < options.step_tolerance * newton_step * newton_step)
+      return SolveStatus::Converged;
+    newton_step = plain ? step_norm : 0.0;
   }
   // Out of iterations but crawling below the stall tolerance (non-smooth contact
   // switching near the solution): as good as the stalled-line-search case above.
@@ -920,13 +1068,33 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     report.status = SolveStatus::LeftLumen;
     return report;
   }
-  // Predictor: constant velocity, plus the change of the insertion speed (set_predictor_slide)
-  // along every free node's axis: the wire slides at the new speed.
+  // Predictor: constant velocity, to second order in the rotation (x += h v + h^2/2 omega x v:
+  // a node turning with its frame moves on an arc, and the straight h v alone shears the short,
+  // shear-stiff tip elements by the arc's sagitta), plus the change of the insertion speed
+  // (set_predictor_slide): every free node slides by it along its axis and turns with the wire's
+  // current curvature there, as a frame carried along the wire's shape. Turning the frames keeps
+  // them consistent with the slid positions; without it a slide along the J-tip's arc sheared
+  // its elements by hundreds of newtons. Measured over 8 arches in bench/step_timing.py's
+  // scenario: 21.8 -> 18.9 Newton iterations and 37.6 -> 30.2 factorisations per control step,
+  // with the released base nodes' velocities (Simulation::place_outside_nodes).
+  const double ds = dt * slide;
+  Vec3 kappa_left = Vec3::Zero();  // body curvature of element i-1 (the rotation axis is the same in both node frames)
   for (int i = first_; i < n; ++i) {
+    const Quat q0 = state_.orientation[i];
     theta_acc_[i] = dt * state_.angular_velocity[i];
-    state_.position[i] += dt * state_.velocity[i];
-    if (slide != 0.0 && !clamped_[i]) state_.position[i] += (dt * slide) * (state_.orientation[i] * Vec3::UnitX());
-    state_.orientation[i] = (state_.orientation[i] * exp_quat(theta_acc_[i])).normalized();
+    state_.position[i] += dt * state_.velocity[i] + (0.5 * dt * dt) * (q0 * state_.angular_velocity[i]).cross(state_.velocity[i]);
+    if (ds != 0.0) {
+      const Vec3 kappa_right = i + 1 < n ? Vec3(log_quat(q0.conjugate() * state_.orientation[i + 1]) /
+                                                (model_.abscissa[i + 1] - model_.abscissa[i]))
+                                         : Vec3::Zero();
+      if (!clamped_[i]) {
+        const int sides = (i > first_ ? 1 : 0) + (i + 1 < n ? 1 : 0);
+        state_.position[i] += ds * (q0 * Vec3::UnitX());
+        theta_acc_[i] += (ds / sides) * ((i > first_ ? kappa_left : Vec3::Zero()) + kappa_right);
+      }
+      kappa_left = kappa_right;
+    }
+    state_.orientation[i] = (q0 * exp_quat(theta_acc_[i])).normalized();
   }
   for (int i = first_; i < n; ++i) {
     if (!clamped_[i]) continue;

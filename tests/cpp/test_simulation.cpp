@@ -78,6 +78,18 @@ TEST(Simulation, Case12IndependentOfSubstepsAndHistory) {
   EXPECT_LT((c.tip_position() - Vec3(0.01, -0.02, 0.03)).norm(), 2e-3);  // within one element
 }
 
+TEST(Simulation, AConstantInsertionIntoFreeSpaceIsPredicted) {
+  // At a constant insertion speed in free space the deployed wire translates rigidly: the
+  // constant-velocity predictor is the solution, also for the shaft nodes the insertion releases
+  // (they go on with their neighbour's velocity), so each substep converges at its first
+  // iteration. (Released nodes kept at rest took 10-18 iterations per control step here.)
+  Simulation sim = free_jtip(2);
+  for (int k = 0; k < 4; ++k) sim.step(0.04, 0.0, kControl);  // from rest, and the J-tip (15 mm) deployed
+  const int nodes = sim.num_deployed_nodes();
+  for (int k = 0; k < 16; ++k) EXPECT_EQ(sim.step(0.04, 0.0, kControl).newton_iterations, 2) << "control step " << k;
+  EXPECT_GE(sim.num_deployed_nodes() - nodes, 20);  // 85 mm more inserted: the shaft's 4 mm nodes released
+}
+
 TEST(Simulation, RotationIsTransmittedThroughTheWire) {
   Simulation sim = free_jtip(8);
   for (int k = 0; k < 6; ++k) sim.step(0.04, 0.0, kControl);
@@ -147,6 +159,39 @@ TEST(Simulation, Case13SubstepInvarianceInACurvedTube) {
       EXPECT_LT(worst, (mu == 0.0 ? 0.1 : 0.2) * r) << "mu " << mu << ", " << (s == 1 ? 4 : 2) << " substeps";
     }
   }
+}
+
+TEST(Simulation, FollowedContactsUpdateTheAssemblyAsAReassemblyWould) {
+  // A J-tip pushed at full speed (2.67 mm per substep) and twisted along a curved tube with
+  // friction: contact points slide past the follow distance within substeps. Replacing only their
+  // terms in the assembly (the default) gives the solves a full re-assembly gives, to round-off:
+  // the same Newton iterations and wire shapes within 1e-8 wire radii (measured 2e-14; leaving the
+  // new terms at half weight gave 2e-5 and two more iterations).
+  const double rc = 0.05, rt = 3e-3, r = 0.445e-3;
+  std::vector<std::vector<Vec3>> shapes;
+  std::vector<int> iterations, follows;
+  for (bool update : {true, false}) {
+    SimulationOptions o;
+    o.newton.update_followed_contacts = update;
+    Simulation sim(WireSpec::jtip_paper(), std::make_shared<TorusWall>(rc, rt), Vec3(rc, 0, 0), Vec3(0, 1, 0), o);
+    int its = 0, fol = 0;
+    for (int k = 0; k < 12; ++k) {
+      const StepStats st = sim.step(0.04, k % 3 ? 2.0 : -2.0, kControl);
+      its += st.newton_iterations;
+      fol += st.contact_follows;
+    }
+    shapes.emplace_back();
+    sim.wire_positions(shapes.back());
+    iterations.push_back(its);
+    follows.push_back(fol);
+  }
+  EXPECT_GT(follows[0], 5);  // the scenario exercises the update
+  EXPECT_EQ(follows[0], follows[1]);
+  EXPECT_EQ(iterations[0], iterations[1]);
+  ASSERT_EQ(shapes[0].size(), shapes[1].size());
+  double worst = 0.0;
+  for (size_t i = 0; i < shapes[0].size(); ++i) worst = std::max(worst, (shapes[0][i] - shapes[1][i]).norm());
+  EXPECT_LT(worst, 1e-8 * r);
 }
 
 TEST(Simulation, SnapshotRestoresTheStateExactly) {

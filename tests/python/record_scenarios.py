@@ -36,7 +36,7 @@ def main() -> None:
     args = ap.parse_args()
     seeds = range(args.max_seed)
     search("STARVED_PUSH", rs.STARVED_PUSH,
-           [{"seed": s, "max_newton_iterations": n} for n in (4, 3, 5, 6) for s in seeds],
+           [{"seed": s, "max_newton_iterations": n} for n in (2, 4, 3, 5, 6) for s in seeds],
            lambda **case: {} if rs.starved_push_reproduces(**case) else None)
 
     def twisted(seed):

@@ -20,7 +20,7 @@ from endoarch.envs import AorticArchNav
 
 # Recorded 2026-12-18 (AMD EPYC, AVX2; the core with 2 substeps per control step, the in-step
 # multiplier update and the 1e-5 Newton tolerance).
-STARVED_PUSH = {"seed": 2, "max_newton_iterations": 4}  # run_starved_push
+STARVED_PUSH = {"seed": 0, "max_newton_iterations": 2}  # run_starved_push (re-recorded 2026-12-18, session 9)
 TWISTED_PUSH = {"seed": 21, "fail_step": 97}      # run_twisted_push
 PUSH_LIMIT_LCCA = {"arch_seed": 9}                # run_push_limit
 

@@ -55,6 +55,10 @@ class Wall {
   // Cheaply: p lies outside the lumen beyond outside_reach() (sample() may take an expensive
   // exact query there).
   virtual bool far_outside(const Vec3& p) const { return false; }
+  // A lower bound of the true signed distance at the point sample w was taken at (for culling
+  // motion tests by the distance's 1-Lipschitz bound): the sample's distance less its largest
+  // error; +inf for walls without an outside reach (nothing to cull).
+  virtual double distance_lower_bound(const WallSample& w) const { return std::numeric_limits<double>::infinity(); }
   // The wall's curvature at p, whose sample has the unit normal n: the symmetric Hessian of the
   // signed distance restricted to the tangent plane (negative along a concave wall, as inside a
   // tube). By default central differences of the sampled normals at p +- curvature_step() along
@@ -86,6 +90,7 @@ class VesselWall final : public Wall {
   WallSample sample(const Vec3& p) const override;
   double outside_reach() const override;
   bool far_outside(const Vec3& p) const override;
+  double distance_lower_bound(const WallSample& w) const override;
   // The mesh's median edge length, within [1, 4] grid spacings (the differences stay in the band).
   double curvature_step() const override { return curvature_step_; }
   const std::shared_ptr<const VesselSdf>& sdf() const { return sdf_; }
@@ -135,6 +140,8 @@ struct ContactState {
   Mat3 lin_curvature = Mat3::Zero();
   double lin_distance = 0.0;
   bool lin_valid = false;
+  // how far the point may move from lin_point before it could be beyond the wall's outside reach
+  double lin_reach = 0.0;
   // results of the last step
   Vec3 position = Vec3::Zero();
   Vec3 normal = Vec3::Zero();

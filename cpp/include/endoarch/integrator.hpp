@@ -47,6 +47,10 @@ struct NewtonOptions {
   // in radians (max norm over nodes).
   double step_tolerance = 1e-10;
   int max_backtracks = 30;
+  // Points that slid far within a dynamic solve are re-linearised (follow_contacts); true: only
+  // their terms are replaced in the accepted trial's assembly, false: a full re-assembly (the
+  // same up to round-off; kept selectable to test the update against it).
+  bool update_followed_contacts = true;
   // A line search that stalls in round-off (or the iteration limit reached while crawling) counts
   // as converged below this step: 100x the tolerance, but no more than 1e-5 (4.5 um on the
   // 450 mm wire) unless the tolerance itself is looser.
@@ -61,6 +65,7 @@ struct SolveReport {
   int factorisations = 0;    // attempted factorisations (a regularised iteration takes several)
   int backtracks = 0;        // line-search halvings of the step
   int multiplier_updates = 0;  // re-solves after raising the multipliers of pressed-in points
+  int follows = 0;             // iterations after which points that slid far were re-linearised
   double last_step_norm = 0.0;
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0;
   // contact detection: the wall queries and expansions of a dynamic step (its contact forces are
@@ -142,12 +147,14 @@ class RodSystem {
   void set_rest_twist(double angle);
   double rest_twist() const { return rest_twist_; }
   // For the next step() only: the proximal drive changed its insertion speed by `slide` (m/s).
-  // The predictor adds it to every free node's velocity along its axis (the constant-velocity
-  // predictor alone would drive the old motion against the clamp's new one, compressing or
-  // stretching the first elements by the whole change).
+  // The predictor slides every free node along the wire's current shape by the change (the
+  // constant-velocity predictor alone would drive the old motion against the clamp's new one,
+  // compressing or stretching the first elements by the whole change).
   void set_predictor_slide(double slide) { predictor_slide_ = slide; }
   // Write a node's pose and velocity directly (prescribed, not simulated nodes).
   void set_node_pose(int node, const Pose& pose, const Vec3& velocity);
+  // Write a node's velocities (m/s; rad/s in its body frame), keeping its pose.
+  void set_node_velocity(int node, const Vec3& velocity, const Vec3& angular_velocity);
 
   double elastic_energy() const;
   double kinetic_energy() const;
@@ -165,18 +172,24 @@ class RodSystem {
   int check_node(int node) const;
   void start_increment();
   // Assemble gradient and Hessian at the current iterate. dt = 0: static. Returns false if
-  // anything is not finite. Unless merit_out is null it also gets the merit at the iterate, bit
+  // the gradient (or, with CHOLMOD, the Hessian) is not finite. Unless merit_out is null it also gets the merit at the iterate, bit
   // for bit merit()'s (the same terms summed in the same order).
   bool assemble(double dt, double load_scale, bool with_hessian, double* merit_out = nullptr);
   // Node i's load potential and incremental inertia/drag terms, added to phi (merit's order).
   void add_node_potential(double& phi, int i, double dt, double load_scale, const Vec3& x, const Quat& q,
                           const Vec3& theta) const;
-  bool factor_and_solve(SolveReport& report);
+  // Converged (delta_ holds the Newton step), NonFinite (the Hessian has a NaN or inf) or
+  // LinearSolveFailed (not positive definite even after regularisation).
+  SolveStatus factor_and_solve(SolveReport& report);
+  bool hessian_finite() const;
   double merit(double dt, double load_scale, const std::vector<Vec3>& x,
                const std::vector<Quat>& q, const std::vector<Vec3>& theta) const;
   SolveStatus newton(double dt, double load_scale, const NewtonOptions& options, SolveReport& report);
   void apply_clamps(double fraction);
-  bool chord_following_trial(double alpha);
+  // The node the chord-following trials integrate from (the clamped one, else the first), or -1
+  // where they do not apply (more than one clamp, or fixed DOFs); fills chord_step_ from delta_.
+  int prepare_chord_trials();
+  void chord_following_trial(int root, double alpha);
   // Contact potential of one point at position p (gradient and Hessian w.r.t. p when asked).
   double contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const;
   // sampled: samples_ holds the wall at the current positions (no new queries).
@@ -192,8 +205,8 @@ class RodSystem {
   // returns their number (escaped: how many of them are outside the mesh beyond the field's reach).
   int relinearise_missed(double penetration_tolerance, int& escaped);
   // Re-sample the wall for points that moved far since their last sample (see integrator.cpp);
-  // returns how many linearisations changed.
-  int follow_contacts();
+  // returns how many linearisations changed (negative: and the assembly could not be updated).
+  int follow_contacts(bool update_assembly, double& merit_change);
   // Points through the wall by more than the tolerance (or beyond the field's reach outside).
   int penetrating_points(double penetration_tolerance, bool sampled = false) const;
   // Augmented-Lagrangian update within a substep: points that the penalty presses through the
@@ -212,6 +225,7 @@ class RodSystem {
   // Buffers (allocated once).
   BlockTridiagonal hessian_;
   BlockTridiagonalLDLT btd_;
+  BlockTridiagonalLDLT btd_spare_;  // the shift search's last good factorisation while it tries a smaller shift
   CholmodSolver cholmod_;
   std::vector<Vec6> gradient_, delta_, solve_in_, solve_out_;
   std::vector<Vec3> step_start_x_, theta_acc_, trial_x_, trial_theta_;
@@ -220,11 +234,13 @@ class RodSystem {
   std::vector<Mat6> diag_backup_;
   RodState step_backup_;
   std::vector<ElementChord> chord_, trial_chord_;  // the iterate's element chords; a trial's
+  std::vector<Vec3> chord_step_, trial_chord_vector_;  // chord change per unit Newton step; a trial's chords
   int first_ = 0;
   double rest_twist_ = 0.0;
   double predictor_slide_ = 0.0;
   Mat3 rest_twist_rotation_ = Mat3::Identity();
   static constexpr double kMinShift = 1e-8;  // smallest relative diagonal shift of a regularisation
+  static constexpr int kMaxShiftDecades = 16;  // kMinShift to 1e6
   // The shift that last made the Hessian positive definite, kept across steps (see
   // forget_regularisation).
   double last_shift_ = kMinShift;

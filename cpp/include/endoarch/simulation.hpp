@@ -92,6 +92,7 @@ struct StepStats {
   int held_substeps = 0;     // substeps redone holding the proximal end (hold_when_stuck)
   int damped_substeps = 0;   // substeps that converged only with snap damping
   int multiplier_updates = 0;  // re-solves after raising pressed-in contacts' multipliers
+  int contact_follows = 0;     // Newton iterations after which points that slid far were re-linearised
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
   double seconds_contact_detection = 0.0;  // SolveReport::seconds_wall
 };

@@ -117,7 +117,9 @@ class Simulation:
         iterations: retries of Hessians shifted to be positive definite), ``regularisations``,
         ``backtracks``, ``bisections`` (substeps retried shorter), ``damped_substeps`` (snap
         damping), ``stalled_substeps`` / ``held_substeps`` (insertion force limit), ``multiplier_updates``
-        (re-solves after raising the multipliers of contacts the penalty pressed in), and
+        (re-solves after raising the multipliers of contacts the penalty pressed in),
+        ``contact_follows`` (Newton iterations after which points that slid far along the wall were
+        re-linearised), and
         ``seconds_assembly``, ``seconds_factor``, ``seconds_solve``, ``seconds_contact_detection``
         (wall queries and expansions), ``seconds_total``."""
         if not (np.isfinite(translation_speed) and np.isfinite(rotation_speed)):
