@@ -590,6 +590,32 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian, double
       }
       for (int j = 0; j < batch; ++j) one_element(e + j);
     }
+  // The last 1-3 elements through the 4-wide kernel too, its first lanes the elements before them
+  // again (their outputs are dropped; the real lanes' block rows come out as the one-element
+  // path leaves them, bit for bit): the scalar path costs about 3x per element.
+  if (const int tail = n - 1 - e; tail > 0 && e - (4 - tail) >= b0) {
+    const int lead = 4 - tail, e0 = e - lead;
+    Vec6 g[5];
+    Mat6 d[5], l[4];
+    ElementChord c[4];
+    double energies[4];
+    g[0].setZero();
+    d[0].setZero();
+    batch_params(e0, 4, twisted, params);
+    if (element_accumulate_batch(4, params, &state_.position[e0], &state_.orientation[e0], g, with_hessian ? d : nullptr,
+                                 l, c, merit_out ? energies : nullptr)) {
+      for (int j = lead; j <= 4; ++j) {
+        gradient_[e0 + j] = g[j];
+        if (with_hessian) hessian_.diag[e0 + j - b0] = d[j];
+      }
+      for (int j = lead; j < 4; ++j) {
+        hessian_.lower[e0 + j + 1 - b0] = l[j];
+        chord_[e0 + j] = c[j];
+        if (merit_out) energy += energies[j];
+      }
+      e = n - 1;
+    }
+  }
   for (; e < n - 1; ++e) one_element(e);
   if (wall_) {
     Vec3 g;
@@ -791,6 +817,14 @@ double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x
         phi += st.energy;
       }
     }
+  if (const int tail = n - 1 - e; tail > 0 && e - (4 - tail) >= first_) {  // as in assemble
+    const int lead = 4 - tail, e0 = e - lead;
+    batch_params(e0, 4, twisted, params);
+    if (element_energy_batch(4, params, &x[e0], &q[e0], energy)) {
+      for (int j = lead; j < 4; ++j) phi += energy[j];
+      e = n - 1;
+    }
+  }
   for (; e < n - 1; ++e) {
     element_strain(element(e), x[e], q[e], x[e + 1], q[e + 1], st);
     phi += st.energy;
