@@ -92,10 +92,11 @@ void Simulation::place_outside_nodes(double speed) {
   base = std::min(base, n - 2);  // at least one element is always simulated
   if (base != base_node_) {
     if (base_node_ >= 0) rod_.unclamp(base_node_);
-    // Nodes released into the vessel (the old base and any behind it) were clamped at rest: they
-    // go on with the first free node's velocities, else the predictor holds them back while their
-    // neighbour moves on, stretching their element by a whole substep's insertion (measured:
-    // predicted energies of 40-90 J, against ~0.02 J at equilibrium, in 18% of the substeps).
+    // Nodes released into the vessel (the old base, clamped at rest, and any between it and the
+    // new base) go on with the first free node's velocities: else the predictor holds the old
+    // base back while its neighbour moves on, stretching their element by a whole substep's
+    // insertion (measured: predicted energies of 40-90 J, against ~0.02 J at equilibrium, in 18%
+    // of the substeps).
     if (base_node_ >= 0 && base < base_node_ && base_node_ + 1 < n) {
       const RodState& s = rod_.state();
       const Vec3 v = s.velocity[base_node_ + 1], w = s.angular_velocity[base_node_ + 1];

@@ -171,9 +171,10 @@ class RodSystem {
  private:
   int check_node(int node) const;
   void start_increment();
-  // Assemble gradient and Hessian at the current iterate. dt = 0: static. Returns false if
-  // the gradient (or, with CHOLMOD, the Hessian) is not finite. Unless merit_out is null it also gets the merit at the iterate, bit
-  // for bit merit()'s (the same terms summed in the same order).
+  // Assemble gradient and Hessian at the current iterate. dt = 0: static. Returns false if the
+  // gradient (or, with CHOLMOD, the Hessian) is not finite; the block factorisation catches a
+  // Hessian that is not (factor_and_solve). Unless merit_out is null it also gets the merit at
+  // the iterate, bit for bit merit()'s (the same terms summed in the same order).
   bool assemble(double dt, double load_scale, bool with_hessian, double* merit_out = nullptr);
   // Node i's load potential and incremental inertia/drag terms, added to phi (merit's order).
   void add_node_potential(double& phi, int i, double dt, double load_scale, const Vec3& x, const Quat& q,
