@@ -317,6 +317,22 @@ int RodSystem::linearise_contacts() {
   return escaped;
 }
 
+void RodSystem::scatter_contact_terms(size_t k, const Vec3& g, const Mat3* h, double scale) {
+  // Clamped nodes' rows are skipped: the assembly sets them itself (and a follow leaves them so).
+  const CollisionPoint& c = points_[k];
+  const int e = c.element, b0 = first_;
+  const double w0 = 1.0 - c.t, w1 = c.t;
+  if (!clamped_[e]) {
+    gradient_[e].head<3>() += (scale * w0) * g;
+    if (h) hessian_.diag[e - b0].topLeftCorner<3, 3>() += (scale * w0 * w0) * *h;
+  }
+  if (!clamped_[e + 1]) {
+    gradient_[e + 1].head<3>() += (scale * w1) * g;
+    if (h) hessian_.diag[e + 1 - b0].topLeftCorner<3, 3>() += (scale * w1 * w1) * *h;
+  }
+  if (h && !clamped_[e] && !clamped_[e + 1]) hessian_.lower[e + 1 - b0].topLeftCorner<3, 3>() += (scale * w0 * w1) * *h;
+}
+
 int RodSystem::follow_contacts(bool update_assembly, double& merit_change) {
   // Inside a dynamic Newton solve: points that moved more than kFollowDistance from where the wall
   // was last sampled for them get a fresh sample (a snapping shaft slides millimetres along a
@@ -329,31 +345,20 @@ int RodSystem::follow_contacts(bool update_assembly, double& merit_change) {
   // fixed DOFs leaves the assembly stale: the return value is then negative (its magnitude the
   // count), and the caller re-assembles.
   constexpr double kFollowDistance = 1.5e-3;  // about a substep's insertion at full speed (2.67 mm)
-  const int b0 = first_;
   int changed = 0;
   bool stale = false;
   Vec3 g;
   Mat3 h;
-  // one point's terms, added with the sign given (the clamped rows stay as the assembly set them)
+  // one point's terms, added with the sign given
   const auto add_terms = [&](size_t k, const Vec3& p, double sign) {
     const double e0 = contact_potential(static_cast<int>(k), p, &g, update_assembly ? &h : nullptr);
     if (!update_assembly || e0 == 0.0) return e0;
-    const CollisionPoint& c = points_[k];
-    const int e = c.element;
+    const int e = points_[k].element;
     if (fixed_dofs_[e] || fixed_dofs_[e + 1]) {
       stale = true;
       return e0;
     }
-    const double w0 = 1.0 - c.t, w1 = c.t;
-    if (!clamped_[e]) {
-      gradient_[e].head<3>() += (sign * w0) * g;
-      hessian_.diag[e - b0].topLeftCorner<3, 3>() += (sign * w0 * w0) * h;
-    }
-    if (!clamped_[e + 1]) {
-      gradient_[e + 1].head<3>() += (sign * w1) * g;
-      hessian_.diag[e + 1 - b0].topLeftCorner<3, 3>() += (sign * w1 * w1) * h;
-    }
-    if (!clamped_[e] && !clamped_[e + 1]) hessian_.lower[e + 1 - b0].topLeftCorner<3, 3>() += (sign * w0 * w1) * h;
+    scatter_contact_terms(k, g, &h, sign);
     return e0;
   };
   for (size_t k = 0; k < points_.size(); ++k) {
@@ -621,21 +626,11 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian, double
     Vec3 g;
     Mat3 h;
     for (size_t k = 0; k < points_.size(); ++k) {
-      const CollisionPoint& c = points_[k];
       if (!point_in_contact_range(k) || !contact_[k].lin_valid) continue;  // no wall within reach: no potential
       const double e0 = contact_potential(static_cast<int>(k), collision_point_position(static_cast<int>(k)), &g,
                                           with_hessian ? &h : nullptr);
       energy += e0;
-      if (e0 == 0.0) continue;
-      const int e = c.element;
-      const double w0 = 1.0 - c.t, w1 = c.t;
-      gradient_[e].head<3>() += w0 * g;
-      gradient_[e + 1].head<3>() += w1 * g;
-      if (with_hessian) {
-        hessian_.diag[e - b0].topLeftCorner<3, 3>() += w0 * w0 * h;
-        hessian_.diag[e + 1 - b0].topLeftCorner<3, 3>() += w1 * w1 * h;
-        hessian_.lower[e + 1 - b0].topLeftCorner<3, 3>() += w0 * w1 * h;
-      }
+      if (e0 != 0.0) scatter_contact_terms(k, g, with_hessian ? &h : nullptr, 1.0);
     }
   }
   for (int i = b0; i < n; ++i) {

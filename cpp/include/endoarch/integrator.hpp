@@ -193,6 +193,8 @@ class RodSystem {
   void chord_following_trial(int root, double alpha);
   // Contact potential of one point at position p (gradient and Hessian w.r.t. p when asked).
   double contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const;
+  // Point k's gradient g and (unless null) Hessian h, times scale, into its element's block rows.
+  void scatter_contact_terms(size_t k, const Vec3& g, const Mat3* h, double scale);
   // sampled: samples_ holds the wall at the current positions (no new queries).
   void update_contact_state(bool move_anchors, bool sampled = false);
   // Point k's wall expansion (contact.hpp) from the sample w at p, and its gap at p (with the
