@@ -344,7 +344,9 @@ int RodSystem::follow_contacts(bool update_assembly, double& merit_change) {
   // after each of the ~5 follows per control step cost 6% of the step). A point on a node with
   // fixed DOFs leaves the assembly stale: the return value is then negative (its magnitude the
   // count), and the caller re-assembles.
-  constexpr double kFollowDistance = 1.5e-3;  // about a substep's insertion at full speed (2.67 mm)
+  // (Below a substep's insertion at full speed, 2.67 mm: measured in bench/step_timing.py's
+  // scenario, 0.7-2 mm took the same iterations within 2%, 3-5 mm 5% more.)
+  constexpr double kFollowDistance = 1.5e-3;
   int changed = 0;
   bool stale = false;
   Vec3 g;
