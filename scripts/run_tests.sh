@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # All tests: the C++ solver tests (GoogleTest via ctest) and the Python tests (pytest) against the
-# installed package. Run scripts/setup.sh first.
+# package installed in .venv (the environment scripts/setup.sh installed into). Run setup first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python=${PYTHON:-python3}
+python=$(pwd -P)/.venv/bin/python
+if [ ! -x "$python" ]; then
+  echo "[tests] error: no .venv/bin/python: run 'bash scripts/setup.sh' first" >&2
+  exit 1
+fi
 
 generator=""
 command -v ninja >/dev/null 2>&1 && generator="-G Ninja"
