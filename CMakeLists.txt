@@ -47,6 +47,8 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   if(ENDOARCH_NATIVE)
     target_compile_options(endoarch_core PUBLIC -march=native)
   endif()
+  # the lumen field's square roots vectorise only without errno (its arguments are sums of squares)
+  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/cpp/src/lumen_field.cpp PROPERTIES COMPILE_OPTIONS -fno-math-errno)
 endif()
 
 # ---- Python module ------------------------------------------------------------------------

@@ -7,10 +7,12 @@ namespace py = pybind11;
 void bind_rod(py::module_& m);
 void bind_vessel(py::module_& m);
 void bind_simulation(py::module_& m);
+void bind_lumen_field(py::module_& m);
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "endoarch C++ core (SI units: m, kg, s, N, Pa, rad)";
   bind_rod(m);
   bind_vessel(m);
   bind_simulation(m);
+  bind_lumen_field(m);
 }

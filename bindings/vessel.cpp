@@ -222,7 +222,8 @@ void bind_vessel(py::module_& m) {
       m, "VesselSdf",
       "Narrow-band signed distance field of a VesselMesh (SI metres, positive inside): O(1) trilinear "
       "value and gradient. Keeps its mesh alive.")
-      .def(py::init([](std::shared_ptr<VesselMesh> mesh, double spacing, double band, double band_outside, int threads) {
+      .def(py::init([](std::shared_ptr<VesselMesh> mesh, double spacing, double band, double band_outside, int threads,
+                       bool lazy) {
              if (!mesh) throw py::value_error("mesh must be a VesselMesh, got None");
              if (threads < 0) throw py::value_error("threads must be >= 0 (0 = all cores)");
              SdfOptions o;
@@ -230,13 +231,16 @@ void bind_vessel(py::module_& m) {
              o.band = band;
              o.band_outside = band_outside;
              o.threads = threads;
-             py::gil_scoped_release release;  // the build takes seconds
+             o.lazy = lazy;
+             py::gil_scoped_release release;  // an eager build takes seconds
              return std::make_shared<VesselSdf>(std::shared_ptr<const VesselMesh>(std::move(mesh)), o);
            }),
            py::arg("mesh"), py::kw_only(), py::arg("spacing") = SdfOptions{}.spacing, py::arg("band") = SdfOptions{}.band,
            py::arg("band_outside") = SdfOptions{}.band_outside, py::arg("threads") = 0,
+           py::arg("lazy") = SdfOptions{}.lazy,
            "spacing: grid step, m; band: depth into the lumen covered by the field, m; band_outside: distance "
-           "outside the wall covered, m; threads: build threads (0 = all cores).")
+           "outside the wall covered, m; threads: build threads (0 = all cores; an eager build only); lazy: "
+           "build each brick's values on its first read (same values as the eager build).")
       .def("sample",
            [](const VesselSdf& s, const py::handle& points) {
              // NaN / Inf are allowed here: the field reports them as far outside, as in C++.
@@ -252,6 +256,14 @@ void bind_vessel(py::module_& m) {
              return distance_samples(pts, single, true, [&s](const Eigen::Vector3d& p) { return s.sample_exact(p); });
            },
            py::arg("points"), "The exact FCL path through the same interface as sample (in_band always True).")
+      .def("sample_tree",
+           [](const VesselSdf& s, const py::handle& points) {
+             const auto [pts, single] = as_points(points, "points", true);
+             return distance_samples(pts, single, true, [&s](const Eigen::Vector3d& p) { return s.exact(p); });
+           },
+           py::arg("points"),
+           "Exact as sample_exact, by the field's own triangle tree (the contact's query beyond the band; "
+           "no FCL hierarchy is built for it).")
       .def_property_readonly("mesh", [](const VesselSdf& s) { return std::const_pointer_cast<VesselMesh>(s.mesh()); })
       .def_property_readonly("spacing", &VesselSdf::spacing, "m")
       .def_property_readonly("band", &VesselSdf::band, "inside band, m")
@@ -262,21 +274,29 @@ void bind_vessel(py::module_& m) {
         return py::make_tuple(n.x(), n.y(), n.z());
       })
       .def_property_readonly("stats", [](const VesselSdf& s) {
-        const SdfStats& st = s.stats();
+        const SdfStats st = s.stats();
         py::dict d;
+        d["lazy"] = st.lazy;
         d["bricks_allocated"] = st.bricks_allocated;
+        d["bricks_band"] = st.bricks_band;
         d["bricks_total"] = st.bricks_total;
         d["nodes_exact"] = st.nodes_exact;
         d["memory_bytes"] = st.memory_bytes;
         d["build_seconds"] = st.build_seconds;
+        d["lazy_build_seconds"] = st.lazy_build_seconds;
         return d;
-      }, "build statistics: bricks_allocated, bricks_total, nodes_exact, memory_bytes, build_seconds")
+      }, "statistics (a lazy field's grow as it is read): lazy, bricks_allocated (holding values), bricks_band "
+         "(that may hold band points), bricks_total, nodes_exact, memory_bytes, build_seconds (construction), "
+         "lazy_build_seconds (bricks built on first read)")
+      .def_property_readonly("lazy", &VesselSdf::lazy)
       .def_property_readonly_static("FAR_VALUE", [](const py::object&) { return VesselSdf::kFarValue; },
                                     "value reported outside the band (m), signed")
       .def("__repr__", [](const VesselSdf& s) {
+        const SdfStats st = s.stats();
         std::ostringstream os;
         os << "VesselSdf(spacing=" << s.spacing() << ", band=" << s.band() << ", band_outside=" << s.band_outside()
-           << ", bricks=" << s.stats().bricks_allocated << ", memory_bytes=" << s.stats().memory_bytes << ")";
+           << ", lazy=" << (s.lazy() ? "True" : "False") << ", bricks=" << st.bricks_allocated
+           << ", memory_bytes=" << st.memory_bytes << ")";
         return os.str();
       });
 }

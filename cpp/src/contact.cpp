@@ -31,9 +31,9 @@ VesselWall::VesselWall(std::shared_ptr<const VesselSdf> sdf, bool exact) : sdf_(
 
 WallSample VesselWall::sample(const Vec3& p) const {
   DistanceSample s = exact_ ? sdf_->sample_exact(p) : sdf_->sample(p);
-  // Outside the mesh beyond the field's band (a point that was driven through the wall): the
-  // exact FCL path still knows the distance and the way back.
-  if (!s.in_band && s.value < 0.0) s = sdf_->sample_exact(p);
+  // Outside the mesh beyond the field's band (a point that was driven through the wall): an
+  // exact query still knows the distance and the way back.
+  if (!s.in_band && s.value < 0.0) s = exact_ ? sdf_->sample_exact(p) : sdf_->exact(p);
   WallSample w{s.value, Vec3::Zero(), s.in_band};
   const double g = s.gradient.norm();
   if (s.in_band && g > 1e-12) w.normal = s.gradient / g;

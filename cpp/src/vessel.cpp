@@ -14,6 +14,7 @@
 #include <cmath>
 #include <functional>
 #include <limits>
+#include <mutex>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -78,8 +79,30 @@ struct VesselMesh::Impl {
   std::vector<std::array<Vector3d, 3>> tri;  // triangle corners, face order
   // Per face: outward unit pseudo-normals indexed by TriangleFeature (face, 3 edges, 3 vertices).
   std::vector<std::array<Vector3d, 7>> normals;
-  std::shared_ptr<fcl::BVHModel<fcl::OBBRSSd>> bvh;
+  // FCL's hierarchy, built on the first exact query: most of a new mesh's construction time,
+  // while the distance field (which has its own tree) serves nearly every contact query.
+  mutable std::shared_ptr<fcl::BVHModel<fcl::OBBRSSd>> bvh;
+  mutable std::once_flag bvh_once;
   double probe_radius = 0.0;  // radius of the collision pre-check sphere (see closest())
+
+  const fcl::BVHModel<fcl::OBBRSSd>& hierarchy() const {
+    std::call_once(bvh_once, [this]() {
+      std::vector<fcl::Vector3d> ps(static_cast<std::size_t>(data.vertices.rows()));
+      for (Eigen::Index i = 0; i < data.vertices.rows(); ++i) ps[static_cast<std::size_t>(i)] = data.vertices.row(i).transpose();
+      std::vector<fcl::Triangle> ts(static_cast<std::size_t>(data.faces.rows()));
+      for (Eigen::Index f = 0; f < data.faces.rows(); ++f)
+        ts[static_cast<std::size_t>(f)] = fcl::Triangle(static_cast<std::size_t>(data.faces(f, 0)),
+                                                        static_cast<std::size_t>(data.faces(f, 1)),
+                                                        static_cast<std::size_t>(data.faces(f, 2)));
+      auto model = std::make_shared<fcl::BVHModel<fcl::OBBRSSd>>();
+      model->beginModel(static_cast<int>(ts.size()), static_cast<int>(ps.size()));
+      model->addSubModel(ps, ts);
+      model->endModel();
+      model->computeLocalAABB();
+      bvh = std::move(model);
+    });
+    return *bvh;
+  }
 };
 
 namespace {
@@ -229,19 +252,6 @@ VesselMesh::VesselMesh(const MeshVertices& vertices, const MeshFaces& faces) : i
   const double diag = m.bounds.diagonal().norm();
   m.tiny = 1e-12 * diag;
   m.probe_radius = 1e-9 * diag;
-
-  std::vector<fcl::Vector3d> ps(static_cast<std::size_t>(vertices.rows()));
-  for (Eigen::Index i = 0; i < vertices.rows(); ++i) ps[static_cast<std::size_t>(i)] = vertices.row(i).transpose();
-  std::vector<fcl::Triangle> ts(static_cast<std::size_t>(faces.rows()));
-  for (Eigen::Index f = 0; f < faces.rows(); ++f)
-    ts[static_cast<std::size_t>(f)] = fcl::Triangle(static_cast<std::size_t>(m.data.faces(f, 0)),
-                                                    static_cast<std::size_t>(m.data.faces(f, 1)),
-                                                    static_cast<std::size_t>(m.data.faces(f, 2)));
-  m.bvh = std::make_shared<fcl::BVHModel<fcl::OBBRSSd>>();
-  m.bvh->beginModel(static_cast<int>(ts.size()), static_cast<int>(ps.size()));
-  m.bvh->addSubModel(ps, ts);
-  m.bvh->endModel();
-  m.bvh->computeLocalAABB();
 }
 
 VesselMesh::~VesselMesh() = default;
@@ -305,13 +315,14 @@ MeshClosest VesselMesh::closest(const Vector3d& p) const {
   const fcl::Sphered probe(m.probe_radius);
   fcl::CollisionRequestd creq(64, false);
   fcl::CollisionResultd cres;
-  if (fcl::collide(m.bvh.get(), tf_mesh, &probe, tf_point, creq, cres) > 0) {
+  const fcl::BVHModel<fcl::OBBRSSd>& bvh = m.hierarchy();
+  if (fcl::collide(&bvh, tf_mesh, &probe, tf_point, creq, cres) > 0) {
     for (std::size_t i = 0; i < cres.numContacts(); ++i) consider(static_cast<int>(cres.getContact(i).b1));
   } else {
     const fcl::Sphered point(0.0);
     fcl::DistanceRequestd dreq(false);
     fcl::DistanceResultd dres;
-    fcl::distance(m.bvh.get(), tf_mesh, &point, tf_point, dreq, dres);
+    fcl::distance(&bvh, tf_mesh, &point, tf_point, dreq, dres);
     consider(static_cast<int>(dres.b1));
   }
   return {std::sqrt(best_sq), best_point, best_face};
@@ -658,7 +669,282 @@ void run_workers(int threads, F&& fn) {
   for (auto& th : pool) th.join();
 }
 
+// The brick layout of VesselSdf (checked against the class after its lazy store is complete).
+constexpr int kBrick = 8, kBrickNodes = kBrick + 1, kBrickSize = kBrickNodes * kBrickNodes * kBrickNodes;
+const float kNoSign = std::numeric_limits<float>::quiet_NaN();
+
+// The node values of one brick (step 3a of the build), hierarchically: the brick's node box, its
+// sub-blocks (node index ranges [0,4), [4,8), [8,9) per axis), then halves of those down to 2^3
+// nodes. For each block with centre c and half diagonal r, every node p in it has
+// |phi(p) - phi(c)| <= r, so
+// - if phi(c) is beyond a clamp distance + r, the whole block is clamped on that side (or, with
+//   no face within bound + r, marked kNoSign for resolve_signs): no per-node search;
+// - otherwise a face nearest to one of its nodes within `bound` is closer than
+//   min(bound, |phi(c)| + r) + r to c, which narrows the parent's candidate list.
+// The leaves' nodes scan their short lists, seeded with the previous node's face.
+class BrickFiller {
+ public:
+  BrickFiller(const TriangleTree& tree, const VesselMesh& mesh, double h, float clamp_in, float clamp_out)
+      : tree_(tree), mesh_(mesh), h_(h), clamp_in_(clamp_in), clamp_out_(clamp_out),
+        bound_(std::max(static_cast<double>(clamp_in), static_cast<double>(clamp_out))) {}
+
+  // Fills out[kBrickSize] for the brick whose node (0, 0, 0) is at `corner`. compute_layer[l]:
+  // whether to compute the +x/+y/+z face layer l (bits dx, dy, dz; l = 0 is the brick's own
+  // nodes); layers not computed are left for the caller to copy from the neighbour that owns them.
+  void fill(float* out, const Vector3d& corner, const bool compute_layer[8]) {
+    out_ = out;
+    corner_ = corner;
+    const int blo[3] = {0, 0, 0}, bhi[3] = {kBrickNodes, kBrickNodes, kBrickNodes};
+    if (classify(blo, bhi, nullptr, &lists_[0])) return;
+    // The hint may lie outside a block's list: it only supplies an upper bound (a face at the
+    // true distance ties with the listed nearest one), so it stays valid.
+    static constexpr int kLo[3] = {0, 4, 8}, kHi[3] = {4, 8, 9};
+    for (int sk = 0; sk < 3; ++sk)
+      for (int sj = 0; sj < 3; ++sj)
+        for (int si = 0; si < 3; ++si) {
+          const int layer = (si == 2 ? 1 : 0) | (sj == 2 ? 2 : 0) | (sk == 2 ? 4 : 0);
+          if (!compute_layer[layer]) continue;
+          const int lo[3] = {kLo[si], kLo[sj], kLo[sk]}, hi[3] = {kHi[si], kHi[sj], kHi[sk]};
+          refine(lo, hi, 1);
+        }
+  }
+
+  int hint = -1;  // a face near the last node computed (carried from brick to brick)
+
+ private:
+  void fill_block(const int* lo, const int* hi, float value) {
+    for (int k = lo[2]; k < hi[2]; ++k)
+      for (int j = lo[1]; j < hi[1]; ++j)
+        for (int i = lo[0]; i < hi[0]; ++i) out_[(k * kBrickNodes + j) * kBrickNodes + i] = value;
+  }
+  void local(const Vector3d& p, float q[3]) const {
+    for (int a = 0; a < 3; ++a) q[a] = static_cast<float>(p[a] - corner_[a]);
+  }
+  // Classifies the block [lo, hi) from its centre and, unless it was filled (returns true),
+  // narrows `parent` (nullptr: search the tree) into `child`.
+  bool classify(const int* lo, const int* hi, const FaceList* parent, FaceList* child) {
+    const Vector3d c = corner_ + 0.5 * h_ * Vector3d(lo[0] + hi[0] - 1, lo[1] + hi[1] - 1, lo[2] + hi[2] - 1);
+    const double r = 0.5 * h_ * Vector3d(hi[0] - lo[0] - 1, hi[1] - lo[1] - 1, hi[2] - lo[2] - 1).norm() * (1.0 + 1e-9);
+    float q[3];
+    local(c, q);
+    double best_sq = (bound_ + r) * (bound_ + r);
+    const int f = parent ? scan_nearest(tree_, c, q, *parent, hint, best_sq, lb_, pass_) : tree_.nearest(c, hint, best_sq);
+    if (f < 0) {  // every node is farther than `bound`: clamped, sign from resolve_signs
+      fill_block(lo, hi, kNoSign);
+      return true;
+    }
+    hint = f;
+    const double v = mesh_.signed_from_face(c, f).value;
+    if (v >= clamp_in_ + r) {
+      fill_block(lo, hi, clamp_in_);
+      return true;
+    }
+    if (v <= -(clamp_out_ + r)) {
+      fill_block(lo, hi, -clamp_out_);
+      return true;
+    }
+    const double keep = std::min(bound_, std::abs(v) + r) + r;
+    if (parent) {
+      // lb_ still holds the bounds from c (scan_nearest computed them for this list).
+      const float thr = reject_threshold(keep * keep);
+      pass_.clear();
+      for (int i = 0; i < parent->size(); ++i)
+        if (lb_[static_cast<std::size_t>(i)] < thr) pass_.push_back(i);
+      child->select(*parent, pass_);
+    } else {
+      // Brick level: gather from the tree with boxes (conservative), then disks.
+      TriangleTree::Box box;
+      for (int a = 0; a < 3; ++a) {
+        box.lo[a] = c[a] - 0.5 * h_ * (hi[a] - lo[a] - 1);
+        box.hi[a] = c[a] + 0.5 * h_ * (hi[a] - lo[a] - 1);
+      }
+      gathered_.clear();
+      tree_.collect(box, keep - r + 1e-12, gathered_);
+      child->assign(tree_, gathered_, corner_);
+    }
+    return false;
+  }
+  void nodes(const int* lo, const int* hi, const FaceList& list) {
+    for (int k = lo[2]; k < hi[2]; ++k)
+      for (int j = lo[1]; j < hi[1]; ++j)
+        for (int i0 = lo[0]; i0 < hi[0]; ++i0) {
+          // Serpentine order keeps consecutive nodes adjacent, so the hint stays good.
+          const int i = (j + k) % 2 == 0 ? i0 : lo[0] + hi[0] - 1 - i0;
+          const int n = (k * kBrickNodes + j) * kBrickNodes + i;
+          const Vector3d p = corner_ + h_ * Vector3d(i, j, k);
+          float q[3];
+          local(p, q);
+          double best_sq = bound_ * bound_;
+          TriangleClosest cp;
+          const int f = scan_nearest(tree_, p, q, list, hint, best_sq, lb_, pass_, &cp);
+          if (f < 0) {
+            out_[n] = kNoSign;
+            continue;
+          }
+          hint = f;
+          // Same sign rule as VesselMesh::signed_from_face, on the closest point found above.
+          const double d = std::sqrt(cp.squared_distance);
+          const double v = (p - cp.point).dot(mesh_.pseudo_normal(f, cp.feature)) > 0.0 ? -d : d;
+          if (v >= clamp_in_) out_[n] = clamp_in_;
+          else if (v <= -clamp_out_) out_[n] = -clamp_out_;
+          else out_[n] = static_cast<float>(v);
+        }
+  }
+  // Halves [lo, hi) per axis down to 2 nodes, classifying and narrowing at each level.
+  void refine(const int* lo, const int* hi, int level) {
+    if (classify(lo, hi, &lists_[level - 1], &lists_[level])) return;
+    const bool split = level < 3 && (hi[0] - lo[0] > 2 || hi[1] - lo[1] > 2 || hi[2] - lo[2] > 2);
+    if (!split) {
+      nodes(lo, hi, lists_[level]);
+      return;
+    }
+    int mid[3];
+    for (int a = 0; a < 3; ++a) mid[a] = hi[a] - lo[a] > 2 ? (lo[a] + hi[a]) / 2 : hi[a];
+    for (int s = 0; s < 8; ++s) {
+      int l[3], u[3];
+      bool empty = false;
+      for (int a = 0; a < 3; ++a) {
+        const bool upper = (s >> a) & 1;
+        l[a] = upper ? mid[a] : lo[a];
+        u[a] = upper ? hi[a] : mid[a];
+        empty = empty || l[a] >= u[a];
+      }
+      // refine() overwrites lists_[level + 1..] only, so this level's list stays intact.
+      if (!empty) refine(l, u, level + 1);
+    }
+  }
+
+  const TriangleTree& tree_;
+  const VesselMesh& mesh_;
+  const double h_;
+  const float clamp_in_, clamp_out_;
+  const double bound_;
+  std::vector<int> gathered_;
+  FaceList lists_[4];  // candidates per level (0: the whole brick)
+  std::vector<float> lb_;
+  std::vector<int> pass_;
+  float* out_ = nullptr;
+  Vector3d corner_ = Vector3d::Zero();
+};
+
+// Step 3c for one filled brick: kNoSign nodes (no face within the bound) get the clamp value of
+// their side, from an exact neighbour node of their 6-connected region in the brick (no wall lies
+// between two nodes that are both farther than h from it) or, for a region without one, one
+// unbounded query. Returns the number of exact (unclamped) nodes; *all_far: none is exact.
+std::int64_t resolve_signs(float* out, const Vector3d& corner, double h, const TriangleTree& tree,
+                           const VesselMesh& mesh, float clamp_in, float clamp_out, bool* all_far) {
+  std::array<int, kBrickSize> region;
+  std::array<std::uint8_t, kBrickSize> queued;
+  queued.fill(0);
+  for (int n0 = 0; n0 < kBrickSize; ++n0) {
+    if (!std::isnan(out[n0]) || queued[static_cast<std::size_t>(n0)]) continue;
+    int size = 0, head = 0;
+    float sign = 0.0f;
+    region[static_cast<std::size_t>(size++)] = n0;
+    queued[static_cast<std::size_t>(n0)] = 1;
+    while (head < size) {
+      const int n = region[static_cast<std::size_t>(head++)];
+      const int x = n % kBrickNodes, y = (n / kBrickNodes) % kBrickNodes, z = n / (kBrickNodes * kBrickNodes);
+      const int nbr[6] = {x > 0 ? n - 1 : -1, x < kBrick ? n + 1 : -1, y > 0 ? n - kBrickNodes : -1,
+                          y < kBrick ? n + kBrickNodes : -1, z > 0 ? n - kBrickNodes * kBrickNodes : -1,
+                          z < kBrick ? n + kBrickNodes * kBrickNodes : -1};
+      for (int m : nbr) {
+        if (m < 0) continue;
+        if (std::isnan(out[m])) {
+          if (!queued[static_cast<std::size_t>(m)]) {
+            queued[static_cast<std::size_t>(m)] = 1;
+            region[static_cast<std::size_t>(size++)] = m;
+          }
+        } else if (sign == 0.0f) {
+          sign = out[m] > 0.0f ? 1.0f : -1.0f;
+        }
+      }
+    }
+    if (sign == 0.0f) {
+      const Vector3d p = corner + h * Vector3d(n0 % kBrickNodes, (n0 / kBrickNodes) % kBrickNodes,
+                                               n0 / (kBrickNodes * kBrickNodes));
+      sign = mesh.signed_from_face(p, tree.nearest(p, -1)).value > 0.0 ? 1.0f : -1.0f;
+    }
+    for (int r = 0; r < size; ++r) out[region[static_cast<std::size_t>(r)]] = sign > 0.0f ? clamp_in : -clamp_out;
+  }
+  std::int64_t exact_count = 0;
+  bool far = true;
+  for (int n = 0; n < kBrickSize; ++n) {
+    const bool exact = out[n] < clamp_in && out[n] > -clamp_out;
+    exact_count += exact;
+    far = far && !exact;
+  }
+  *all_far = far;
+  return exact_count;
+}
+
 }  // namespace
+
+// The field's triangles and their tree (exact queries, and the bricks a lazy field builds later)
+// and, for a lazy field, a value slot per band brick, filled on first read. Slots are one
+// uninitialised allocation, so only the pages of built bricks become resident.
+// Builds are serialised by a mutex; a reader sees a slot only after its flag is set (release /
+// acquire), so concurrent samplers (simulations stepping without the GIL) are safe. Each brick is
+// computed whole (all 9^3 nodes) with a fresh hint, so its values do not depend on the order in
+// which bricks are first read.
+struct VesselSdf::Store {
+  Store(std::vector<std::array<Vector3d, 3>>&& triangles, const VesselMesh& m)
+      : tri(std::move(triangles)), tree(tri), mesh(m) {}
+
+  // The band bricks' grid positions, by id; reserves their (untouched) value slots.
+  void allocate(std::vector<Eigen::Vector3i>&& pos) {
+    alloc_pos = std::move(pos);
+    values.reset(new float[alloc_pos.size() * static_cast<std::size_t>(kBrickSize)]);
+    built.reset(new std::atomic<std::uint8_t>[alloc_pos.size()]);
+    for (std::size_t i = 0; i < alloc_pos.size(); ++i) built[i].store(0, std::memory_order_relaxed);
+  }
+
+  void ensure(std::int32_t id, const Vector3d& origin, double h, float clamp_in, float clamp_out) {
+    if (built[static_cast<std::size_t>(id)].load(std::memory_order_acquire)) return;
+    std::lock_guard<std::mutex> lock(mutex);
+    if (built[static_cast<std::size_t>(id)].load(std::memory_order_relaxed)) return;
+    const auto t0 = std::chrono::steady_clock::now();
+    float* out = values.get() + static_cast<std::size_t>(id) * kBrickSize;
+    const Vector3d corner = origin + h * (kBrick * alloc_pos[static_cast<std::size_t>(id)]).cast<double>();
+    BrickFiller filler(tree, mesh, h, clamp_in, clamp_out);
+    static constexpr bool kAllLayers[8] = {true, true, true, true, true, true, true, true};
+    filler.fill(out, corner, kAllLayers);
+    bool far = false;
+    nodes_exact += resolve_signs(out, corner, h, tree, mesh, clamp_in, clamp_out, &far);
+    ++bricks_built;
+    seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    built[static_cast<std::size_t>(id)].store(1, std::memory_order_release);
+  }
+
+  const std::vector<std::array<Vector3d, 3>> tri;  // before `tree`, which refers to it
+  const TriangleTree tree;
+  const VesselMesh& mesh;
+  std::vector<Eigen::Vector3i> alloc_pos;
+  std::unique_ptr<float[]> values;
+  std::unique_ptr<std::atomic<std::uint8_t>[]> built;
+  std::mutex mutex;  // guards the counters below and serialises builds
+  std::int64_t bricks_built = 0, nodes_exact = 0;
+  double seconds = 0.0;
+};
+
+static_assert(VesselSdf::kBrick == kBrick && VesselSdf::kBrickSize == kBrickSize, "brick layout");
+
+DistanceSample VesselSdf::exact(const Vector3d& p) const { return mesh_->signed_from_face(p, store_->tree.nearest(p, -1)); }
+
+VesselSdf::~VesselSdf() = default;
+
+SdfStats VesselSdf::stats() const {
+  SdfStats s = stats_;
+  if (lazy_) {
+    std::lock_guard<std::mutex> lock(store_->mutex);
+    s.bricks_allocated = store_->bricks_built;
+    s.nodes_exact = store_->nodes_exact;
+    s.lazy_build_seconds = store_->seconds;
+    s.memory_bytes = static_cast<std::size_t>(store_->bricks_built) * kBrickSize * sizeof(float) +
+                     brick_index_.capacity() * sizeof(std::int32_t);
+  }
+  return s;
+}
 
 VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& options) : mesh_(std::move(mesh)) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -724,7 +1010,10 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
   // 2. Index grid: allocated bricks get ids; free bricks get the sign of their 6-connected region
   //    (a region of free bricks cannot cross the wall, since a brick holding a wall point is
   //    marked), found by one exact query per region.
-  const TriangleTree tree(tri);
+  // The store keeps the triangles and their tree: for exact queries and the lazy bricks.
+  store_ = std::make_unique<Store>(std::move(tri), *mesh_);
+  lazy_ = options.lazy;
+  const TriangleTree& tree = store_->tree;
   brick_index_.assign(nbricks, 0);
   std::int32_t nalloc = 0;
   for (std::size_t b = 0; b < nbricks; ++b) brick_index_[b] = marked[b] ? nalloc++ : kFarOutside;
@@ -758,22 +1047,19 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
     }
   }
 
-  // 3. Exact signed distances at the nodes of every allocated brick, bricks shared by threads.
+  // 3. Exact signed distances at the nodes of every allocated brick (BrickFiller), bricks shared
+  //    by threads -- or, lazily, at a brick's first read (Store::ensure).
   //    Only nodes closer than B = band + cell diagonal (per side) matter: a cell holding a point
   //    of the band has all its corners within B. Farther nodes are clamped to +B_in / -B_out (the
   //    searches are bounded by the larger B, which keeps them cheap near the medial axis of a
   //    tube); a query whose cell has a clamped corner is "far" (every point of that cell is
-  //    beyond the band). A node on the +x/+y/+z face layer of a brick belongs to the neighbour
-  //    brick that holds it at index 0; it is computed here only if that brick is free, and
-  //    copied from it in 3b otherwise, so no node is computed twice.
-  //    Clamped nodes with no face within the bound get their sign in 3c: from an exact
-  //    neighbour (no wall lies between two nodes that are both farther than h from it) or, for
-  //    a region without one, one unbounded query.
-  const float kNoSign = std::numeric_limits<float>::quiet_NaN();
+  //    beyond the band). Eager: a node on the +x/+y/+z face layer of a brick belongs to the
+  //    neighbour brick that holds it at index 0; it is computed here only if that brick is free,
+  //    and copied from it in 3b otherwise, so no node is computed twice.
+  //    Clamped nodes with no face within the bound get their sign in 3c (resolve_signs).
   const double diag = std::sqrt(3.0) * h_;
   clamp_in_ = static_cast<float>((band_ + diag) * (1.0 + 1e-5));
   clamp_out_ = static_cast<float>((band_outside_ + diag) * (1.0 + 1e-5));
-  const double bound = std::max(static_cast<double>(clamp_in_), static_cast<double>(clamp_out_));
   std::vector<Eigen::Vector3i> alloc_pos(static_cast<std::size_t>(nalloc));
   for (int z = 0; z < nb_.z(); ++z)
     for (int y = 0; y < nb_.y(); ++y)
@@ -781,6 +1067,16 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
         const std::int32_t id = brick_index_[brick_id(x, y, z)];
         if (id >= 0) alloc_pos[static_cast<std::size_t>(id)] = Eigen::Vector3i(x, y, z);
       }
+  stats_.bricks_band = nalloc;
+  stats_.bricks_total = static_cast<std::int64_t>(nbricks);
+  stats_.lazy = options.lazy;
+  if (lazy_) {
+    store_->allocate(std::move(alloc_pos));
+    data_ = store_->values.get();
+    stats_.build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return;
+  }
+
   // Allocated neighbour brick at offset (dx, dy, dz) in {0, 1}^3, or -1.
   const auto neighbour = [&](const Eigen::Vector3i& b, int dx, int dy, int dz) -> std::int32_t {
     const int x = b.x() + dx, y = b.y() + dy, z = b.z() + dz;
@@ -792,149 +1088,20 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
   threads = std::max(1, std::min(threads, 64));
   if (nalloc < 64) threads = 1;
 
-  // 3a. Per brick, hierarchically: the brick's node box, its sub-blocks (node index ranges
-  //     [0,4), [4,8), [8,9) per axis), then halves of those down to 2^3 nodes. For each block with
-  //     centre c and half diagonal r, every node p in it has |phi(p) - phi(c)| <= r, so
-  //     - if phi(c) is beyond a clamp distance + r, the whole block is clamped on that side (or,
-  //       with no face within bound + r, clamped with its sign left to 3c): no per-node search;
-  //     - otherwise a face nearest to one of its nodes within `bound` is closer than
-  //       min(bound, |phi(c)| + r) + r to c, which narrows the parent's candidate list.
-  //     The leaves' nodes scan their short lists, seeded with the previous node's face.
+  // 3a. Node values per brick.
   std::atomic<std::int32_t> next{0};
   run_workers(threads, [&]() {
-    std::vector<int> gathered;
-    FaceList lists[4];  // candidates per level (0: the whole brick)
-    std::vector<float> lb;
-    std::vector<int> pass;
-    int hint = -1;
-    float* out = nullptr;
-    Vector3d corner;
-
-    const auto fill = [&](const int* lo, const int* hi, float value) {
-      for (int k = lo[2]; k < hi[2]; ++k)
-        for (int j = lo[1]; j < hi[1]; ++j)
-          for (int i = lo[0]; i < hi[0]; ++i) out[(k * kBrickNodes + j) * kBrickNodes + i] = value;
-    };
-    const auto local = [&](const Vector3d& p, float q[3]) {
-      for (int a = 0; a < 3; ++a) q[a] = static_cast<float>(p[a] - corner[a]);
-    };
-    // Classifies the block [lo, hi) from its centre and, unless it was filled (returns true),
-    // narrows `parent` (nullptr: search the tree) into `child`.
-    const auto classify = [&](const int* lo, const int* hi, const FaceList* parent, FaceList* child) {
-      const Vector3d c = corner + 0.5 * h_ * Vector3d(lo[0] + hi[0] - 1, lo[1] + hi[1] - 1, lo[2] + hi[2] - 1);
-      const double r = 0.5 * h_ * Vector3d(hi[0] - lo[0] - 1, hi[1] - lo[1] - 1, hi[2] - lo[2] - 1).norm() * (1.0 + 1e-9);
-      float q[3];
-      local(c, q);
-      double best_sq = (bound + r) * (bound + r);
-      const int f = parent ? scan_nearest(tree, c, q, *parent, hint, best_sq, lb, pass) : tree.nearest(c, hint, best_sq);
-      if (f < 0) {  // every node is farther than `bound`: clamped, sign from 3c
-        fill(lo, hi, kNoSign);
-        return true;
-      }
-      hint = f;
-      const double v = mesh_->signed_from_face(c, f).value;
-      if (v >= clamp_in_ + r) {
-        fill(lo, hi, clamp_in_);
-        return true;
-      }
-      if (v <= -(clamp_out_ + r)) {
-        fill(lo, hi, -clamp_out_);
-        return true;
-      }
-      const double keep = std::min(bound, std::abs(v) + r) + r;
-      if (parent) {
-        // lb still holds the bounds from c (scan_nearest computed them for this list).
-        const float thr = reject_threshold(keep * keep);
-        pass.clear();
-        for (int i = 0; i < parent->size(); ++i)
-          if (lb[static_cast<std::size_t>(i)] < thr) pass.push_back(i);
-        child->select(*parent, pass);
-      } else {
-        // Brick level: gather from the tree with boxes (conservative), then disks.
-        TriangleTree::Box box;
-        for (int a = 0; a < 3; ++a) {
-          box.lo[a] = c[a] - 0.5 * h_ * (hi[a] - lo[a] - 1);
-          box.hi[a] = c[a] + 0.5 * h_ * (hi[a] - lo[a] - 1);
-        }
-        gathered.clear();
-        tree.collect(box, keep - r + 1e-12, gathered);
-        child->assign(tree, gathered, corner);
-      }
-      return false;
-    };
-    const auto nodes = [&](const int* lo, const int* hi, const FaceList& list) {
-      for (int k = lo[2]; k < hi[2]; ++k)
-        for (int j = lo[1]; j < hi[1]; ++j)
-          for (int i0 = lo[0]; i0 < hi[0]; ++i0) {
-            // Serpentine order keeps consecutive nodes adjacent, so the hint stays good.
-            const int i = (j + k) % 2 == 0 ? i0 : lo[0] + hi[0] - 1 - i0;
-            const int n = (k * kBrickNodes + j) * kBrickNodes + i;
-            const Vector3d p = corner + h_ * Vector3d(i, j, k);
-            float q[3];
-            local(p, q);
-            double best_sq = bound * bound;
-            TriangleClosest cp;
-            const int f = scan_nearest(tree, p, q, list, hint, best_sq, lb, pass, &cp);
-            if (f < 0) {
-              out[n] = kNoSign;
-              continue;
-            }
-            hint = f;
-            // Same sign rule as VesselMesh::signed_from_face, on the closest point found above.
-            const double d = std::sqrt(cp.squared_distance);
-            const double v = (p - cp.point).dot(mesh_->pseudo_normal(f, cp.feature)) > 0.0 ? -d : d;
-            if (v >= clamp_in_) out[n] = clamp_in_;
-            else if (v <= -clamp_out_) out[n] = -clamp_out_;
-            else out[n] = static_cast<float>(v);
-          }
-    };
-    // Halves [lo, hi) per axis down to 2 nodes, classifying and narrowing at each level.
-    const std::function<void(const int*, const int*, int)> refine = [&](const int* lo, const int* hi, int level) {
-      if (classify(lo, hi, &lists[level - 1], &lists[level])) return;
-      const bool split = level < 3 && (hi[0] - lo[0] > 2 || hi[1] - lo[1] > 2 || hi[2] - lo[2] > 2);
-      if (!split) {
-        nodes(lo, hi, lists[level]);
-        return;
-      }
-      int mid[3];
-      for (int a = 0; a < 3; ++a) mid[a] = hi[a] - lo[a] > 2 ? (lo[a] + hi[a]) / 2 : hi[a];
-      for (int s = 0; s < 8; ++s) {
-        int l[3], u[3];
-        bool empty = false;
-        for (int a = 0; a < 3; ++a) {
-          const bool upper = (s >> a) & 1;
-          l[a] = upper ? mid[a] : lo[a];
-          u[a] = upper ? hi[a] : mid[a];
-          empty = empty || l[a] >= u[a];
-        }
-        // refine() overwrites lists[level + 1..] only, so this level's list stays intact.
-        if (!empty) refine(l, u, level + 1);
-      }
-    };
-
+    BrickFiller filler(tree, *mesh_, h_, clamp_in_, clamp_out_);
     for (;;) {
       const std::int32_t id = next.fetch_add(1);
       if (id >= nalloc) break;
       const Eigen::Vector3i bpos = alloc_pos[static_cast<std::size_t>(id)];
-      out = values_.data() + static_cast<std::size_t>(id) * kBrickSize;
-      corner = origin_ + h_ * (kBrick * bpos).cast<double>();
       // Face-layer nodes this brick computes itself (their owner brick is free): bit (dx,dy,dz).
       bool compute_layer[8];
       for (int k = 1; k < 8; ++k) compute_layer[k] = neighbour(bpos, k & 1, (k >> 1) & 1, (k >> 2) & 1) < 0;
       compute_layer[0] = true;
-      const int blo[3] = {0, 0, 0}, bhi[3] = {kBrickNodes, kBrickNodes, kBrickNodes};
-      if (classify(blo, bhi, nullptr, &lists[0])) continue;
-      // The hint may lie outside a block's list: it only supplies an upper bound (a face at the
-      // true distance ties with the listed nearest one), so it stays valid.
-      static constexpr int kLo[3] = {0, 4, 8}, kHi[3] = {4, 8, 9};
-      for (int sk = 0; sk < 3; ++sk)
-        for (int sj = 0; sj < 3; ++sj)
-          for (int si = 0; si < 3; ++si) {
-            const int layer = (si == 2 ? 1 : 0) | (sj == 2 ? 2 : 0) | (sk == 2 ? 4 : 0);
-            if (!compute_layer[layer]) continue;
-            const int lo[3] = {kLo[si], kLo[sj], kLo[sk]}, hi[3] = {kHi[si], kHi[sj], kHi[sk]};
-            refine(lo, hi, 1);
-          }
+      filler.fill(values_.data() + static_cast<std::size_t>(id) * kBrickSize,
+                  origin_ + h_ * (kBrick * bpos).cast<double>(), compute_layer);
     }
   });
 
@@ -963,62 +1130,24 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
     }
   });
 
-  // 3c. Signs of clamped regions without a face in reach (6-connected within the brick).
+  // 3c. Signs of clamped regions without a face in reach.
   next = 0;
   std::atomic<std::int64_t> exact_nodes{0};
   std::vector<std::uint8_t> all_far(static_cast<std::size_t>(nalloc), 0);
   run_workers(threads, [&]() {
-    std::array<int, kBrickSize> region;
-    std::array<std::uint8_t, kBrickSize> queued;
     std::int64_t exact_count = 0;
     for (;;) {
       const std::int32_t id = next.fetch_add(1);
       if (id >= nalloc) break;
-      const Eigen::Vector3i base = kBrick * alloc_pos[static_cast<std::size_t>(id)];
-      float* out = values_.data() + static_cast<std::size_t>(id) * kBrickSize;
-      queued.fill(0);
-      for (int n0 = 0; n0 < kBrickSize; ++n0) {
-        if (!std::isnan(out[n0]) || queued[static_cast<std::size_t>(n0)]) continue;
-        int size = 0, head = 0;
-        float sign = 0.0f;
-        region[static_cast<std::size_t>(size++)] = n0;
-        queued[static_cast<std::size_t>(n0)] = 1;
-        while (head < size) {
-          const int n = region[static_cast<std::size_t>(head++)];
-          const int x = n % kBrickNodes, y = (n / kBrickNodes) % kBrickNodes, z = n / (kBrickNodes * kBrickNodes);
-          const int nbr[6] = {x > 0 ? n - 1 : -1, x < kBrick ? n + 1 : -1, y > 0 ? n - kBrickNodes : -1,
-                              y < kBrick ? n + kBrickNodes : -1, z > 0 ? n - kBrickNodes * kBrickNodes : -1,
-                              z < kBrick ? n + kBrickNodes * kBrickNodes : -1};
-          for (int m : nbr) {
-            if (m < 0) continue;
-            if (std::isnan(out[m])) {
-              if (!queued[static_cast<std::size_t>(m)]) {
-                queued[static_cast<std::size_t>(m)] = 1;
-                region[static_cast<std::size_t>(size++)] = m;
-              }
-            } else if (sign == 0.0f) {
-              sign = out[m] > 0.0f ? 1.0f : -1.0f;
-            }
-          }
-        }
-        if (sign == 0.0f) {
-          const Vector3d p = origin_ + h_ * Vector3d(base.x() + n0 % kBrickNodes, base.y() + (n0 / kBrickNodes) % kBrickNodes,
-                                                     base.z() + n0 / (kBrickNodes * kBrickNodes));
-          sign = mesh_->signed_from_face(p, tree.nearest(p, -1)).value > 0.0 ? 1.0f : -1.0f;
-        }
-        for (int r = 0; r < size; ++r) out[region[static_cast<std::size_t>(r)]] = sign > 0.0f ? clamp_in_ : -clamp_out_;
-      }
-      bool far = true;
-      for (int n = 0; n < kBrickSize; ++n) {
-        const bool exact = out[n] < clamp_in_ && out[n] > -clamp_out_;
-        exact_count += exact;
-        far = far && !exact;
-      }
+      const Eigen::Vector3i bpos = alloc_pos[static_cast<std::size_t>(id)];
+      bool far = false;
+      exact_count += resolve_signs(values_.data() + static_cast<std::size_t>(id) * kBrickSize,
+                                   origin_ + h_ * (kBrick * bpos).cast<double>(), h_, tree, *mesh_, clamp_in_,
+                                   clamp_out_, &far);
       all_far[static_cast<std::size_t>(id)] = far;
     }
     exact_nodes += exact_count;
   });
-
   // 4. Release bricks whose nodes are all clamped: every cell of such a brick is "far" and on
   //    one side of the wall (no wall within a cell of a clamped node), so a free-brick sign code
   //    answers the same queries without the 3 kB of values.
@@ -1037,6 +1166,7 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
   }
   values_.resize(static_cast<std::size_t>(kept) * kBrickSize);
   values_.shrink_to_fit();
+  data_ = values_.data();
 
   stats_.bricks_allocated = kept;
   stats_.bricks_total = static_cast<std::int64_t>(nbricks);
@@ -1055,8 +1185,9 @@ DistanceSample VesselSdf::sample(const Vector3d& p) const {
   const std::int32_t code =
       brick_index_[(static_cast<std::size_t>(iz / kBrick) * nb_.y() + iy / kBrick) * nb_.x() + ix / kBrick];
   if (code < 0) return {code == kFarInside ? kFarValue : -kFarValue, Vector3d::Zero(), false};
+  if (lazy_) store_->ensure(code, origin_, h_, clamp_in_, clamp_out_);
 
-  const float* c = values_.data() + static_cast<std::size_t>(code) * kBrickSize +
+  const float* c = data_ + static_cast<std::size_t>(code) * kBrickSize +
                    ((iz % kBrick) * kBrickNodes + (iy % kBrick)) * kBrickNodes + (ix % kBrick);
   constexpr int sy = kBrickNodes, sz = kBrickNodes * kBrickNodes;
   const double fx = u.x() - ix, fy = u.y() - iy, fz = u.z() - iz;

@@ -14,6 +14,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -572,6 +573,83 @@ TEST(VesselSdf, ThreadCountDoesNotChangeTheField) {
     const DistanceSample sa = a.sample(p), sb = b.sample(p);
     ASSERT_EQ(sa.in_band, sb.in_band);
     EXPECT_NEAR(sa.value, sb.value, 1e-12);
+  }
+}
+
+// A lazy field builds a brick on its first read and gives the eager build's values bit for bit,
+// whatever order the bricks are read in; it holds only the bricks read.
+TEST(VesselSdf, LazyFieldEqualsEagerBitForBit) {
+  auto mesh = std::make_shared<const VesselMesh>(icosphere(4e-3, 4));
+  SdfOptions lazy_o;
+  lazy_o.lazy = true;
+  const VesselSdf eager(mesh), lazy(mesh, lazy_o);
+  EXPECT_TRUE(lazy.lazy());
+  EXPECT_FALSE(eager.lazy());
+  EXPECT_EQ(lazy.stats().bricks_allocated, 0);
+  EXPECT_EQ(lazy.stats().bricks_band, eager.stats().bricks_band);
+  // A few points first: only their bricks are built.
+  std::mt19937 rng(5);
+  for (int i = 0; i < 3; ++i) {
+    const Vector3d p = 4e-3 * Vector3d(1.0, 0.1 * i, 0.0).normalized();
+    lazy.sample(p);
+  }
+  EXPECT_GE(lazy.stats().bricks_allocated, 1);
+  EXPECT_LE(lazy.stats().bricks_allocated, 3);
+  EXPECT_LT(lazy.stats().memory_bytes, eager.stats().memory_bytes);
+  for (int i = 0; i < 20000; ++i) {
+    const Vector3d p = uniform_in_box(rng, Vector3d::Constant(-7e-3), Vector3d::Constant(7e-3));
+    const DistanceSample se = eager.sample(p), sl = lazy.sample(p);
+    ASSERT_EQ(se.in_band, sl.in_band) << "point " << i;
+    ASSERT_EQ(se.value, sl.value) << "point " << i;
+    ASSERT_EQ(se.gradient, sl.gradient) << "point " << i;
+  }
+  // Every band brick read (allocated ones hold values; all-clamped ones are kept by a lazy field).
+  EXPECT_GE(lazy.stats().bricks_allocated, eager.stats().bricks_allocated);
+  EXPECT_LE(lazy.stats().bricks_allocated, lazy.stats().bricks_band);
+  EXPECT_GT(lazy.stats().lazy_build_seconds, 0.0);
+}
+
+// Concurrent first reads (simulations stepping in threads share one field) build each brick
+// once and see only finished bricks.
+TEST(VesselSdf, LazyFieldConcurrentReaders) {
+  auto mesh = std::make_shared<const VesselMesh>(icosphere(4e-3, 4));
+  SdfOptions lazy_o;
+  lazy_o.lazy = true;
+  const VesselSdf eager(mesh), lazy(mesh, lazy_o);
+  std::vector<Vector3d> pts;
+  std::mt19937 rng(9);
+  for (int i = 0; i < 20000; ++i) pts.push_back(uniform_in_box(rng, Vector3d::Constant(-6e-3), Vector3d::Constant(6e-3)));
+  std::vector<int> mismatches(4, 0);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t]() {
+      // Each thread walks the points in its own order.
+      for (std::size_t k = 0; k < pts.size(); ++k) {
+        const Vector3d& p = pts[(k * (2 * t + 1) + 97 * t) % pts.size()];
+        const DistanceSample se = eager.sample(p), sl = lazy.sample(p);
+        if (se.in_band != sl.in_band || se.value != sl.value) ++mismatches[static_cast<std::size_t>(t)];
+      }
+    });
+  for (auto& th : threads) th.join();
+  for (int t = 0; t < 4; ++t) EXPECT_EQ(mismatches[static_cast<std::size_t>(t)], 0) << "thread " << t;
+  EXPECT_LE(lazy.stats().bricks_allocated, lazy.stats().bricks_band);
+}
+
+// The tree-based exact query (the contact's fallback beyond the band) agrees with the FCL path.
+TEST(VesselSdf, TreeExactQueryMatchesFcl) {
+  auto mesh = std::make_shared<const VesselMesh>(capped_tube(2e-3, 12e-3, 24, 12));
+  for (bool lazy : {false, true}) {
+    SdfOptions o;
+    o.lazy = lazy;
+    const VesselSdf sdf(mesh, o);
+    std::mt19937 rng(21);
+    for (int i = 0; i < 3000; ++i) {
+      const Vector3d p = uniform_in_box(rng, Vector3d(-6e-3, -6e-3, -4e-3), Vector3d(6e-3, 6e-3, 16e-3));
+      const DistanceSample a = sdf.exact(p), b = sdf.sample_exact(p);
+      ASSERT_NEAR(a.value, b.value, 1e-12) << i;
+      ASSERT_NEAR((a.gradient - b.gradient).norm(), 0.0, 1e-9) << i;
+      ASSERT_TRUE(a.in_band);
+    }
   }
 }
 

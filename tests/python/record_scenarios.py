@@ -1,6 +1,6 @@
 """Re-record the knife-edge scenarios of recorded_scenarios.py after a core change.
 
-    PYTHONPATH=python python tests/python/record_scenarios.py [--max-seed 60]
+    PYTHONPATH=python python tests/python/record_scenarios.py [--max-seed 200]
 
 Checks the recorded constants first; for each that no longer reproduces, tries seeds in order
 and prints the first that does, as the line to paste into recorded_scenarios.py.
@@ -32,7 +32,7 @@ def search(name: str, recorded: dict, candidates, check) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--max-seed", type=int, default=60)
+    ap.add_argument("--max-seed", type=int, default=200)
     args = ap.parse_args()
     seeds = range(args.max_seed)
     search("STARVED_PUSH", rs.STARVED_PUSH,

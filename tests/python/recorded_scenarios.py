@@ -18,10 +18,10 @@ import numpy as np
 from endoarch.control import ExpertController, run_expert_episode
 from endoarch.envs import AorticArchNav
 
-# Recorded 2026-12-18 (AMD EPYC, AVX2; the core with 2 substeps per control step, the in-step
-# multiplier update and the 1e-5 Newton tolerance).
-STARVED_PUSH = {"seed": 0, "max_newton_iterations": 2}  # run_starved_push (re-recorded 2026-12-18, session 9)
-TWISTED_PUSH = {"seed": 21, "fail_step": 97}      # run_twisted_push
+# Recorded on an AMD EPYC (AVX2) with the current core; a change that moves the physics by even an
+# ulp can make a knife-edge case pass, and record_scenarios.py then finds new constants.
+STARVED_PUSH = {"seed": 0, "max_newton_iterations": 2}  # run_starved_push
+TWISTED_PUSH = {"seed": 124, "fail_step": 99}     # run_twisted_push
 PUSH_LIMIT_LCCA = {"arch_seed": 9}                # run_push_limit
 
 

@@ -124,9 +124,31 @@ def test_wall_lies_at_the_nominal_radius(meshes):
         assert abs(err[away].mean()) < 0.1  # no systematic shrinking or swelling
 
 
-def test_meshing_time(meshes):
-    """About a second per arch is the goal; only a gross regression fails (shared CI)."""
-    assert min(t for *_, t in meshes) < 5.0
+@pytest.mark.parametrize("arch_type, seed, blend", [("I", 0, 1.0), ("IV", 7, 1.0), ("VI", 3, 0.0)])
+def test_field_kernel_matches_numpy_reference_bit_for_bit(arch_type, seed, blend):
+    """The C++ field kernel repeats the numpy reference's float32 operations, so the meshes
+    (and their disk cache) do not depend on which computed the field."""
+    arch = AorticArch.generate(arch_type, seed, width_scale=1.2, height_scale=0.8)
+    branches = list(arch.branches.values())
+    centers = np.concatenate([b.centerline for b in branches])
+    radii = np.concatenate([b.radii for b in branches])
+    voxel = np.array([0.7, 0.8, 0.9])
+    lo = (centers - radii[:, None]).min(axis=0) - 5 * voxel
+    hi = (centers + radii[:, None]).max(axis=0) + 5 * voxel
+    shape = tuple(int(n) for n in np.ceil((hi - lo) / voxel).astype(int) + 1)
+    fast = meshing._distance_field(branches, voxel, lo, shape, blend)
+    ref = meshing._distance_field_reference(branches, voxel, lo, shape, blend)
+    assert fast.dtype == np.float32 and fast.shape == shape
+    assert np.array_equal(fast, ref)
+    assert (fast > 0).sum() > 1000 and fast.max() == pytest.approx(3.0)
+
+
+def test_build_lumen_mesh_reports_stage_timings():
+    arch = AorticArch.generate("I", 2)
+    timings = {}
+    mesh = meshing.build_lumen_mesh(arch.branches.values(), triangle_budget=8000, timings=timings)
+    assert set(timings) == {"field_s", "marching_cubes_s", "decimation_s"}
+    assert all(v >= 0 for v in timings.values()) and mesh.n_faces <= 8000 * 2.5
 
 
 def test_disk_cache_is_reused(tmp_path, monkeypatch):

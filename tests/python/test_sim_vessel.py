@@ -148,9 +148,11 @@ def test_arch_centerlines_inside_at_local_radius(arch, arch_vessel, arch_sdf):
     assert checked > 200 and branches_checked >= 5  # the short bct is all junction
 
 
-def test_arch_sdf_stats(arch_sdf):
+def test_arch_sdf_stats(arch, arch_sdf):
+    arch_sdf.sample(arch[1].vertices[:50] * MM)  # wall points: their bricks get built
     st = arch_sdf.stats
-    assert 0 < st["bricks_allocated"] < st["bricks_total"]
+    assert st["lazy"] and arch_sdf.lazy
+    assert 0 < st["bricks_allocated"] <= st["bricks_band"] < st["bricks_total"]
     assert st["nodes_exact"] > 0 and st["memory_bytes"] > 0 and st["build_seconds"] > 0
     assert arch_sdf.spacing == pytest.approx(0.25 * MM)
     assert arch_sdf.band == pytest.approx(2.0 * MM) and arch_sdf.band_outside == pytest.approx(1.0 * MM)
@@ -287,3 +289,77 @@ def test_bad_queries_and_options(capsule):
         _core.VesselSdf(vessel.core, spacing=float("nan"))
     with pytest.raises(ValueError, match="grid too large"):
         _core.VesselSdf(vessel.core, spacing=1e-9)
+
+
+# ----------------------------------------------------------------------------- lazy field
+def test_lazy_field_equals_eager_on_an_arch(arch, arch_vessel):
+    """The default (lazy) field against the eager build of the same mesh: bit for bit at points
+    around the wall, and holding only the bricks read."""
+    lazy = VesselMesh.from_lumen_mesh(arch[1]).distance_field()
+    eager = arch_vessel.distance_field(lazy=False)
+    assert lazy.lazy and not eager.lazy
+    assert lazy.stats["bricks_allocated"] == 0
+    rng = np.random.default_rng(3)
+    v, f = arch[1].vertices, arch[1].faces
+    tri = v[f[rng.integers(len(f), size=30_000)]]
+    p = np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], size=len(tri)), tri)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    pts = (p - rng.uniform(-1.5, 3.0, size=len(tri))[:, None] * n) * MM
+    (vl, gl, bl), (ve, ge, be) = lazy.sample(pts), eager.sample(pts)
+    assert np.array_equal(bl, be) and np.array_equal(vl, ve) and np.array_equal(gl, ge)
+    st = lazy.stats
+    assert 0 < st["bricks_allocated"] < st["bricks_band"]
+    assert st["memory_bytes"] < eager.stats["memory_bytes"]
+
+
+def test_simulations_sharing_a_lazy_field_in_threads(arch):
+    """Two simulations on one vessel step in two threads (step releases the GIL) while the
+    field's bricks are built on first read: each repeats, bit for bit, its run on an eager field."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from endoarch.sim import Simulation, WireSpec
+
+    a = arch[0]
+
+    def run(vessel, seed):
+        sim = Simulation(WireSpec.jtip_paper(), vessel, a.insertion_point, a.insertion_direction)
+        rng = np.random.default_rng(seed)
+        for _ in range(40):
+            sim.step(40.0 * rng.uniform(0.5, 1.0), 3.14 * rng.uniform(-1, 1))
+        return sim.wire_positions()
+
+    shared = VesselMesh.from_lumen_mesh(a.lumen_mesh())
+    with ThreadPoolExecutor(2) as pool:
+        lazy_runs = list(pool.map(lambda s: run(shared, s), (1, 2)))
+    eager_vessel = _EagerVessel(VesselMesh.from_lumen_mesh(a.lumen_mesh()))
+    for seed, got in zip((1, 2), lazy_runs):
+        np.testing.assert_array_equal(got, run(eager_vessel, seed))
+    assert shared.distance_field().stats["bricks_allocated"] > 0
+
+
+class _EagerVessel(VesselMesh):
+    """A VesselMesh whose default distance field is the eager build."""
+
+    def __init__(self, vessel):
+        super().__init__(vessel.core)
+
+    def distance_field(self, *args, **kwargs):
+        kwargs["lazy"] = False
+        return super().distance_field(*args, **kwargs)
+
+
+def test_tree_exact_query_matches_fcl_outside_the_arch(arch, arch_sdf):
+    """The contact's query beyond the band (the field's own triangle tree) against the exact FCL
+    path, at points 0.5-6 mm outside the wall, where nothing else answers."""
+    rng = np.random.default_rng(8)
+    v, f = arch[1].vertices, arch[1].faces
+    tri = v[f[rng.integers(len(f), size=20_000)]]
+    p = np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], size=len(tri)), tri)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    pts = (p + rng.uniform(0.5, 6.0, size=len(tri))[:, None] * n) * MM
+    (vt, gt, bt), (vf, gf, bf) = arch_sdf.sample_tree(pts), arch_sdf.sample_exact(pts)
+    assert bt.all() and bf.all() and (vt < 0).mean() > 0.95  # a few land inside a neighbouring branch
+    np.testing.assert_allclose(vt, vf, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(gt, gf, rtol=0, atol=1e-12)

@@ -60,7 +60,8 @@ struct DistanceSample {
   bool in_band;              // false: value is only a far sentinel (see VesselSdf)
 };
 
-// The validated, outward-oriented lumen mesh with its FCL bounding-volume hierarchy.
+// The validated, outward-oriented lumen mesh with its FCL bounding-volume hierarchy (built on
+// the first exact query: most vessels only ever answer through their distance field).
 //
 // Validation (std::invalid_argument, message says what is wrong, for the bindings' ValueError):
 // empty input, non-finite vertices, face indices out of range, degenerate (zero-area or
@@ -120,14 +121,22 @@ struct SdfOptions {
   // outer shell is a third of the build time and memory.
   double band_outside = 1.0e-3;
   int threads = 0;  // build threads; 0 = std::thread::hardware_concurrency()
+  // Lazy: only the brick index (which bricks hold band points, and the side of the others) is
+  // built up front; a brick's node values are computed on the first query that reads it. A wire
+  // visits a small part of the lumen, so a new vessel costs a fraction of the eager build, and
+  // resident memory grows only with the bricks read. Values are those of the eager build.
+  bool lazy = false;
 };
 
 struct SdfStats {
-  std::int64_t bricks_allocated = 0;
-  std::int64_t bricks_total = 0;  // size of the dense brick index grid
-  std::int64_t nodes_exact = 0;   // nodes holding an exact value (the rest are clamped)
-  std::size_t memory_bytes = 0;   // brick values + index grid
-  double build_seconds = 0.0;
+  std::int64_t bricks_allocated = 0;  // bricks holding node values (lazy: those built so far)
+  std::int64_t bricks_band = 0;       // bricks that may hold band points (all of them built when eager)
+  std::int64_t bricks_total = 0;      // size of the dense brick index grid
+  std::int64_t nodes_exact = 0;       // nodes holding an exact value (the rest are clamped)
+  std::size_t memory_bytes = 0;       // brick values (lazy: those built) + index grid
+  double build_seconds = 0.0;         // construction
+  double lazy_build_seconds = 0.0;    // lazy: time spent building bricks on first read so far
+  bool lazy = false;
 };
 
 // Narrow-band signed distance field of a VesselMesh, built once per mesh.
@@ -148,8 +157,11 @@ struct SdfStats {
 // Lipschitz bound from the sub-block centre; each node scans its sub-block's short list, seeded
 // with the previous node's triangle. Each node is computed once (a brick copies its +x/+y/+z face
 // layer from the allocated neighbours). Exact: the same values as a full nearest search.
+// Lazy (SdfOptions::lazy): steps up to the brick index run at construction; a brick's values are
+// computed, all its 9^3 nodes itself, when sample() first reads it, under a lock, and published
+// to other readers only when complete. The values equal the eager build's (tested bit for bit).
 //
-// sample(p): O(1), no heap allocation; trilinear value and gradient of the interpolant. Outside
+// sample(p): O(1), no heap allocation once its brick is built; trilinear value and gradient of the interpolant. Outside
 // the band's bricks it returns in_band = false, gradient 0 and value = +kFarValue (far inside
 // the lumen) or -kFarValue (outside the mesh or outside the grid); the true phi is then >= band()
 // or <= -band_outside(). Accuracy inside the band: see tests/cpp/test_vessel.cpp (error
@@ -158,12 +170,21 @@ struct SdfStats {
 class VesselSdf {
  public:
   static constexpr double kFarValue = 1.0;  // [m]: larger than any anatomy
+  static constexpr int kBrick = 8;                 // cells per brick edge
+  static constexpr int kBrickNodes = kBrick + 1;   // nodes per brick edge
+  static constexpr int kBrickSize = kBrickNodes * kBrickNodes * kBrickNodes;
 
   explicit VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& options = {});
+  ~VesselSdf();
+  VesselSdf(const VesselSdf&) = delete;
+  VesselSdf& operator=(const VesselSdf&) = delete;
 
   DistanceSample sample(const Eigen::Vector3d& p) const;
   // The exact FCL path through the same interface (keeps the reference selectable).
   DistanceSample sample_exact(const Eigen::Vector3d& p) const { return mesh_->signed_distance(p); }
+  // Exact as well, by the field's own triangle tree (the closest face, then the FCL path's sign
+  // rule): for the few queries beyond the band, without building FCL's hierarchy for them.
+  DistanceSample exact(const Eigen::Vector3d& p) const;
 
   const std::shared_ptr<const VesselMesh>& mesh() const { return mesh_; }
   double spacing() const { return h_; }
@@ -171,12 +192,12 @@ class VesselSdf {
   double band_outside() const { return band_outside_; }  // outside band [m]
   const Eigen::Vector3d& origin() const { return origin_; }  // position of grid node (0, 0, 0)
   Eigen::Vector3i node_counts() const { return 8 * nb_ + Eigen::Vector3i::Ones(); }
-  const SdfStats& stats() const { return stats_; }
+  SdfStats stats() const;  // a snapshot (a lazy field's figures grow with its use)
+  bool lazy() const { return lazy_; }
+
+  struct Store;
 
  private:
-  static constexpr int kBrick = 8;                 // cells per brick edge
-  static constexpr int kBrickNodes = kBrick + 1;   // nodes per brick edge
-  static constexpr int kBrickSize = kBrickNodes * kBrickNodes * kBrickNodes;
   static constexpr std::int32_t kFarOutside = -1;  // index-grid codes of free bricks
   static constexpr std::int32_t kFarInside = -2;
 
@@ -187,7 +208,10 @@ class VesselSdf {
   Eigen::Vector3d origin_ = Eigen::Vector3d::Zero();
   Eigen::Vector3i nb_ = Eigen::Vector3i::Zero();  // bricks per axis
   std::vector<std::int32_t> brick_index_;        // nb_x * nb_y * nb_z, x fastest
-  std::vector<float> values_;                     // kBrickSize per allocated brick, x fastest
+  std::vector<float> values_;                     // eager: kBrickSize per allocated brick, x fastest
+  const float* data_ = nullptr;                   // the brick values (values_ or the lazy store's)
+  std::unique_ptr<Store> store_;                  // triangles, their tree, the lazy bricks
+  bool lazy_ = false;
   SdfStats stats_;
 };
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -86,17 +87,39 @@ def _smooth_max(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
     return np.maximum(a, b) + (0.25 * k) * h * h
 
 
+def _sphere_boxes(b, voxel: np.ndarray, origin: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
+    """Per centerline sphere of branch ``b``, the node box [lo, hi) its reach r + band covers."""
+    reach = b.radii[:, None] + _BAND_MM
+    box_lo = np.maximum(np.floor((b.centerline - reach - origin) / voxel).astype(int), 0)
+    box_hi = np.minimum(np.ceil((b.centerline + reach - origin) / voxel).astype(int) + 1, shape)
+    return box_lo, box_hi
+
+
 def _distance_field(branches, voxel: np.ndarray, origin: np.ndarray,
                     shape: tuple[int, int, int], blend: float) -> np.ndarray:
     """Per branch max_i (r_i - |x - c_i|), smooth-maxed across branches, clipped to
-    [-band, band] (float32, mm, positive inside)."""
+    [-band, band] (float32, mm, positive inside); the C++ kernel ``_core.sphere_union_field``,
+    in the float32 operations of :func:`_distance_field_reference`."""
+    from endoarch import _core
+
+    chains = []
+    for b in branches:
+        lo, hi = _sphere_boxes(b, voxel, origin, shape)
+        chains.append((np.asarray(b.centerline, dtype=np.float64), np.asarray(b.radii, dtype=np.float64),
+                       lo.astype(np.int64), hi.astype(np.int64)))
+    return _core.sphere_union_field([float(x) for x in origin], [float(x) for x in voxel],
+                                    [int(n) for n in shape], chains, float(blend), _BAND_MM)
+
+
+def _distance_field_reference(branches, voxel: np.ndarray, origin: np.ndarray,
+                    shape: tuple[int, int, int], blend: float) -> np.ndarray:
+    """Per branch max_i (r_i - |x - c_i|), smooth-maxed across branches, clipped to
+    [-band, band] (float32, mm, positive inside). The numpy reference of :func:`_distance_field`
+    (the tests check that the two agree bit for bit)."""
     field = np.full(shape, -_BAND_MM, dtype=np.float32)
     axes = [origin[k] + voxel[k] * np.arange(shape[k]) for k in range(3)]
     for n, b in enumerate(branches):
-        reach = b.radii[:, None] + _BAND_MM
-        box_lo = np.maximum(np.floor((b.centerline - reach - origin) / voxel).astype(int), 0)
-        box_hi = np.minimum(np.ceil((b.centerline + reach - origin) / voxel).astype(int) + 1,
-                            shape)
+        box_lo, box_hi = _sphere_boxes(b, voxel, origin, shape)
         b_lo, b_hi = box_lo.min(axis=0), box_hi.max(axis=0)
         box = tuple(slice(l, h) for l, h in zip(b_lo, b_hi))
         local = np.full(tuple(b_hi - b_lo), -_BAND_MM, dtype=np.float32)
@@ -169,16 +192,21 @@ def _drop_unused_vertices(vertices: np.ndarray, faces: np.ndarray):
 def build_lumen_mesh(branches, *, voxel_size=DEFAULT_VOXEL_SIZE,
                      blend_mm: float = DEFAULT_BLEND_MM,
                      smoothing_sigma: float = DEFAULT_SMOOTHING_SIGMA,
-                     triangle_budget: int | None = DEFAULT_TRIANGLE_BUDGET) -> LumenMesh:
+                     triangle_budget: int | None = DEFAULT_TRIANGLE_BUDGET,
+                     timings: dict | None = None) -> LumenMesh:
     """Mesh the union of the branches' centerline spheres (see the module docstring).
 
     ``branches``: iterable of :class:`~endoarch.anatomy.Branch`. ``voxel_size`` in mm (3
     values or one); ``blend_mm``: fillet size at the junctions (0: sharp creases);
     ``smoothing_sigma``: optional Gaussian blur of the field in voxels (0: none);
-    ``triangle_budget``: target face count after decimation (``None``: no decimation).
+    ``triangle_budget``: target face count after decimation (``None``: no decimation);
+    ``timings``: a dict that receives the seconds of each stage (``field_s``,
+    ``marching_cubes_s``, ``decimation_s``; for benchmarks).
     """
     from skimage.measure import marching_cubes
 
+    clock = time.perf_counter
+    t0 = clock()
     branches = list(branches)
     centers = np.concatenate([b.centerline for b in branches])
     radii = np.concatenate([b.radii for b in branches])
@@ -193,6 +221,7 @@ def build_lumen_mesh(branches, *, voxel_size=DEFAULT_VOXEL_SIZE,
     if smoothing_sigma > 0:
         from scipy.ndimage import gaussian_filter
         field = gaussian_filter(field, smoothing_sigma, mode="nearest", truncate=3.0)
+    t1 = clock()
     # The field changes by at most one mm per mm, so every cube that the wall crosses has
     # its first corner within a voxel diagonal of the wall: skip all others.
     mask = np.abs(field) < 1.01 * np.linalg.norm(voxel)
@@ -203,8 +232,11 @@ def build_lumen_mesh(branches, *, voxel_size=DEFAULT_VOXEL_SIZE,
     # of the enclosed volume rather than rely on that.
     if signed_volume(v, f) < 0:
         f = f[:, ::-1].copy()
+    t2 = clock()
     if triangle_budget is not None:
         v, f = _decimate(v, f, int(triangle_budget))
+    if timings is not None:
+        timings.update(field_s=t1 - t0, marching_cubes_s=t2 - t1, decimation_s=clock() - t2)
     return LumenMesh(v, f)
 
 

@@ -12,9 +12,11 @@ gradient points away from the wall into the lumen.
 - :class:`VesselMesh`: validated watertight lumen mesh (``ValueError`` naming the defect if it
   is not closed, manifold, consistently oriented and finite); ``.core`` is the
   ``endoarch._core.VesselMesh``.
-- ``VesselMesh.distance_field(spacing_mm, band_mm, band_outside_mm)``: the narrow-band SDF
-  (built once per option set and kept, since a build takes seconds and is shared by every
-  simulation on this vessel).
+- ``VesselMesh.distance_field(spacing_mm, band_mm, band_outside_mm, lazy=True)``: the narrow-band
+  SDF, made once per option set and kept (shared by every simulation on this vessel). Lazy by
+  default: only its brick index is built up front (tens of ms) and each brick's values on the
+  first query that reads it, so a new vessel costs a fraction of the eager build (seconds) and
+  holds only the bricks the wire visited. The values are the same either way.
 """
 
 from __future__ import annotations
@@ -150,22 +152,26 @@ class VesselMesh:
 
     # ------------------------------------------------------------------ distance field
     def distance_field(self, spacing_mm: float = 0.25, band_mm: float = 2.0, band_outside_mm: float = 1.0,
-                       threads: int = 0) -> "_core.VesselSdf":
-        """The narrow-band SDF (SI metres), built on first use and kept per option set.
+                       threads: int = 0, lazy: bool = True) -> "_core.VesselSdf":
+        """The narrow-band SDF (SI metres), made on first use and kept per option set.
 
         ``band_mm``: depth into the lumen the field covers; ``band_outside_mm``: distance
         outside the wall it covers (a wire point never gets far out); ``threads``: build
-        threads, 0 = all cores. Query with ``sdf.sample(points_m)`` -> (values (N,) m,
-        gradients (N, 3), in_band (N,)); ``sdf.sample_exact`` is the exact reference path.
+        threads of an eager build, 0 = all cores; ``lazy``: build each brick of the field when
+        a query first reads it (the values are those of the eager build; ``sdf.stats`` counts
+        the bricks built). Query with ``sdf.sample(points_m)`` -> (values (N,) m, gradients
+        (N, 3), in_band (N,)); ``sdf.sample_exact`` is the exact reference path.
         """
         for name, value in (("spacing_mm", spacing_mm), ("band_mm", band_mm), ("band_outside_mm", band_outside_mm)):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value}")
-        key = (float(spacing_mm), float(band_mm), float(band_outside_mm))
+        if not isinstance(lazy, (bool, np.bool_)):
+            raise TypeError(f"lazy must be a bool, got {type(lazy).__name__}")
+        key = (float(spacing_mm), float(band_mm), float(band_outside_mm), bool(lazy))
         sdf = self._fields.get(key)
         if sdf is None:
             sdf = _core.VesselSdf(self._core, spacing=key[0] * MM, band=key[1] * MM,
-                                  band_outside=key[2] * MM, threads=int(threads))
+                                  band_outside=key[2] * MM, threads=int(threads), lazy=key[3])
             self._fields[key] = sdf
         return sdf
 
