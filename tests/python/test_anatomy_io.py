@@ -155,10 +155,28 @@ def test_distribution_serialises_and_reproduces():
     (dict(width_scale=(1.3, 0.7)), "hi < lo"),
     (dict(height_scale=[(0, 1)]), "height_scale must be > 0"),
     (dict(diameter_scale=-0.5), "diameter_scale must be > 0"),
+    (dict(seed_range=(5, 5)), "0 <= lo < hi"),
+    (dict(seed_range=(0, 2**32)), "0 <= lo < hi"),
+    (dict(seed_range="abc"), "two integers"),
 ])
 def test_distribution_rejects_bad_parameters(kwargs, match):
     with pytest.raises(ValueError, match=match):
         GeometryDistribution(**kwargs)
+
+
+def test_disjoint_seed_ranges_share_no_arch():
+    """Training on [0, 2**30) and evaluating on [2**30, 2**31) never draws the same arch seed;
+    the default range draws as before (the same stream as the full range)."""
+    train = GeometryDistribution.paper(seed_range=(0, 2**30))
+    held_out = GeometryDistribution.paper(seed_range=(2**30, 2**31))
+    rng = np.random.default_rng(1)
+    a = {train.sample_params(rng)["seed"] for _ in range(2000)}
+    b = {held_out.sample_params(rng)["seed"] for _ in range(2000)}
+    assert max(a) < 2**30 <= min(b) and len(a) == 2000 == len(b)
+    assert GeometryDistribution.from_json(held_out.to_json()) == held_out
+    reference = np.random.default_rng(3)
+    reference.integers(6)  # the type is drawn first
+    assert GeometryDistribution.paper().sample_params(np.random.default_rng(3))["seed"] == int(reference.integers(2**31))
 
 
 def test_distribution_rejects_unknown_keys():

@@ -55,8 +55,9 @@ class GeometryDistribution:
     """Arch types x seeds x scales, sampled uniformly.
 
     ``arch_types``: types to pick from uniformly (default the paper's six; "V" resolves to
-    Va / Vb inside the generator). ``seeds``: a seed list, or ``None`` for the full range
-    [0, 2**31). ``width_scale`` / ``height_scale`` / ``diameter_scale``: a number, an
+    Va / Vb inside the generator). ``seeds``: a seed list, or ``None`` for every seed of
+    ``seed_range`` = [lo, hi) (default the full range [0, 2**31); two disjoint ranges give a
+    training and an evaluation distribution that share no arch). ``width_scale`` / ``height_scale`` / ``diameter_scale``: a number, an
     interval (lo, hi), or a union of intervals. ``sample(rng)`` draws type, seed, width,
     height and diameter scale in that order.
     """
@@ -66,6 +67,7 @@ class GeometryDistribution:
     width_scale: tuple[Interval, ...] = ((0.7, 1.3),)
     height_scale: tuple[Interval, ...] = ((0.7, 1.3),)
     diameter_scale: tuple[Interval, ...] = ((1.0, 1.0),)
+    seed_range: tuple[int, int] = (0, SEED_RANGE)
     metadata: dict[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self):
@@ -82,13 +84,20 @@ class GeometryDistribution:
             object.__setattr__(self, "seeds", seeds)
         for name in ("width_scale", "height_scale", "diameter_scale"):
             object.__setattr__(self, name, _intervals(name, getattr(self, name)))
+        try:
+            lo, hi = (int(x) for x in self.seed_range)
+        except (TypeError, ValueError):
+            raise ValueError(f"seed_range must be [lo, hi) of two integers, got {self.seed_range!r}") from None
+        if not 0 <= lo < hi <= SEED_RANGE:
+            raise ValueError(f"seed_range must satisfy 0 <= lo < hi <= 2**31, got [{lo}, {hi})")
+        object.__setattr__(self, "seed_range", (lo, hi))
 
     # ------------------------------------------------------------------ sampling
     def sample_params(self, rng: np.random.Generator) -> dict[str, Any]:
         """Keyword arguments for :meth:`AorticArch.generate`."""
         arch_type = self.arch_types[int(rng.integers(len(self.arch_types)))]
         if self.seeds is None:
-            seed = int(rng.integers(SEED_RANGE))
+            seed = int(rng.integers(*self.seed_range))
         else:
             seed = self.seeds[int(rng.integers(len(self.seeds)))]
         return {"arch_type": arch_type, "seed": seed,
@@ -106,12 +115,13 @@ class GeometryDistribution:
                 "width_scale": [list(p) for p in self.width_scale],
                 "height_scale": [list(p) for p in self.height_scale],
                 "diameter_scale": [list(p) for p in self.diameter_scale],
+                "seed_range": list(self.seed_range),
                 "metadata": dict(self.metadata)}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "GeometryDistribution":
         known = {"arch_types", "seeds", "width_scale", "height_scale", "diameter_scale",
-                 "metadata"}
+                 "seed_range", "metadata"}
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"unknown GeometryDistribution keys: {sorted(unknown)}")
@@ -126,6 +136,6 @@ class GeometryDistribution:
 
     # ------------------------------------------------------------------ presets
     @classmethod
-    def paper(cls, diameter_scale: float = 0.75) -> "GeometryDistribution":
-        """The paper's training set: six types, all seeds, scales 0.7-1.3."""
-        return cls(diameter_scale=diameter_scale)
+    def paper(cls, diameter_scale: float = 0.75, seed_range: tuple[int, int] = (0, SEED_RANGE)) -> "GeometryDistribution":
+        """The paper's training set: six types, all seeds (of ``seed_range``), scales 0.7-1.3."""
+        return cls(diameter_scale=diameter_scale, seed_range=seed_range)

@@ -81,11 +81,36 @@ def evaluate(make_controller: Callable, env_kwargs: dict, n: int, *, eval_seed: 
     return summarize(records), records
 
 
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval of a success fraction (sound at 0 and n successes too)."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
+def arch_type_of(geometry_id: str) -> str:
+    """The arch type of a generated geometry's id ("VII-s136...-w0.72-..." -> "VII")."""
+    head = str(geometry_id).split("-s", 1)[0]
+    return head if "-s" in str(geometry_id) else "custom"
+
+
 def summarize(records: list[dict]) -> dict:
     def mean(key, rows):
         return float(np.mean([r[key] for r in rows])) if rows else float("nan")
+
+    def group(rows):
+        lo, hi = wilson_interval(sum(r["success"] for r in rows), len(rows))
+        return {"episodes": len(rows), "success": mean("success", rows), "success_ci95": [lo, hi],
+                "trajectory_length": mean("trajectory_length", rows),
+                "average_translation_speed": mean("average_translation_speed", rows),
+                "max_contact_force": mean("max_contact_force", rows),
+                "mean_contact_force": mean("mean_contact_force", rows)}
     succ = [r for r in records if r["success"]]
-    out = {"episodes": len(records), "success": mean("success", records), "return": mean("return", records),
+    out = {"episodes": len(records), "success": mean("success", records),
+           "success_ci95": list(wilson_interval(len(succ), len(records))), "return": mean("return", records),
            "average_translation_speed": mean("average_translation_speed", records),
            "trajectory_length": mean("trajectory_length", records),
            "trajectory_length_success": mean("trajectory_length", succ),
@@ -93,32 +118,35 @@ def summarize(records: list[dict]) -> dict:
            "max_contact_force": mean("max_contact_force", records),
            "mean_contact_force": mean("mean_contact_force", records),
            "sim_errors": int(sum(r["sim_error"] is not None for r in records))}
-    by = defaultdict(list)
-    for r in records:
-        by[r["target_branch"]].append(r)
-    out["per_branch"] = {b: {"episodes": len(rows), "success": mean("success", rows),
-                             "trajectory_length": mean("trajectory_length", rows),
-                             "average_translation_speed": mean("average_translation_speed", rows)}
-                         for b, rows in sorted(by.items())}
+    for name, key in (("per_branch", lambda r: r["target_branch"]),
+                      ("per_arch_type", lambda r: arch_type_of(r["geometry_id"]))):
+        by = defaultdict(list)
+        for r in records:
+            by[key(r)].append(r)
+        out[name] = {k: group(rows) for k, rows in sorted(by.items())}
     return out
 
 
 def format_table(results: dict[str, dict]) -> str:
-    """Rows = controllers, then a per-branch success table."""
-    lines = [f"{'controller':<14} {'success':>8} {'speed mm/s':>11} {'traj mm':>9} {'path ratio':>11} "
-             f"{'max F N':>8} {'mean F N':>9} {'errors':>7} {'n':>5}"]
+    """Rows = controllers, then success tables per target branch and per arch type."""
+    lines = [f"{'controller':<14} {'success':>8} {'95% interval':>14} {'speed mm/s':>11} {'traj mm':>9} "
+             f"{'path ratio':>11} {'max F N':>8} {'mean F N':>9} {'errors':>7} {'n':>5}"]
     for name, s in results.items():
-        lines.append(f"{name:<14} {100 * s['success']:7.1f}% {s['average_translation_speed']:11.1f} "
+        lo, hi = s.get("success_ci95", (float("nan"), float("nan")))
+        lines.append(f"{name:<14} {100 * s['success']:7.1f}% {f'{100 * lo:.1f}-{100 * hi:.1f}%':>14} "
+                     f"{s['average_translation_speed']:11.1f} "
                      f"{s['trajectory_length']:9.1f} {s['path_ratio']:11.3f} {s['max_contact_force']:8.3f} "
                      f"{s['mean_contact_force']:9.3f} {s['sim_errors']:7d} {s['episodes']:5d}")
-    branches = sorted({b for s in results.values() for b in s["per_branch"]})
-    lines.append("")
-    lines.append("success per target branch (episodes):")
-    lines.append(f"{'controller':<14} " + " ".join(f"{b:>12}" for b in branches))
-    for name, s in results.items():
-        cells = []
-        for b in branches:
-            pb = s["per_branch"].get(b)
-            cells.append(f"{100 * pb['success']:6.1f}% ({pb['episodes']:3d})" if pb else f"{'-':>12}")
-        lines.append(f"{name:<14} " + " ".join(f"{c:>12}" for c in cells))
+    for key, title in (("per_branch", "target branch"), ("per_arch_type", "arch type")):
+        groups = sorted({g for s in results.values() for g in s.get(key, {})})
+        if not groups:
+            continue
+        lines += ["", f"success per {title} (episodes):",
+                  f"{'controller':<14} " + " ".join(f"{g:>12}" for g in groups)]
+        for name, s in results.items():
+            cells = []
+            for g in groups:
+                pg = s[key].get(g)
+                cells.append(f"{100 * pg['success']:6.1f}% ({pg['episodes']:3d})" if pg else f"{'-':>12}")
+            lines.append(f"{name:<14} " + " ".join(f"{c:>12}" for c in cells))
     return "\n".join(lines)

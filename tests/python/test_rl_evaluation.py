@@ -1,0 +1,40 @@
+"""Evaluation summaries: the Wilson interval against published values, groups per branch and per
+arch type."""
+
+import pytest
+
+from endoarch.rl.evaluation import arch_type_of, summarize, wilson_interval
+
+
+@pytest.mark.parametrize("k, n, lo, hi", [
+    (75, 100, 0.6570, 0.8245),   # the textbook example: 75/100 -> [65.7%, 82.5%]
+    (0, 10, 0.0, 0.2775),        # no success: the upper bound z^2 / (n + z^2)
+    (10, 10, 0.7225, 1.0),
+    (1, 2, 0.0945, 0.9055),
+])
+def test_wilson_interval(k, n, lo, hi):
+    a, b = wilson_interval(k, n)
+    assert a == pytest.approx(lo, abs=5e-4) and b == pytest.approx(hi, abs=5e-4)
+
+
+def test_wilson_interval_narrows_with_n():
+    widths = [wilson_interval(n // 2, n)[1] - wilson_interval(n // 2, n)[0] for n in (10, 100, 1000)]
+    assert widths[0] > widths[1] > widths[2] and widths[2] < 0.07
+
+
+def _record(i, success, geometry_id, branch):
+    return {"success": success, "return": 0.0, "steps": 10, "average_translation_speed": 10.0 + i,
+            "trajectory_length": 100.0, "path_ratio": 0.5, "max_contact_force": 1.0,
+            "mean_contact_force": 0.1, "geometry_id": geometry_id, "target_branch": branch, "sim_error": None}
+
+
+def test_summary_groups_per_branch_and_arch_type():
+    recs = [_record(0, True, "I-s1-w1-h1-d0.75", "lsa"), _record(1, False, "I-s2-w1-h1-d0.75", "lcca"),
+            _record(2, True, "VII-s3-w1.2-h0.8-d0.75", "lsa"), _record(3, True, "Vb-s4-w1-h1-d0.75", "bct")]
+    s = summarize(recs)
+    assert s["success"] == 0.75 and s["episodes"] == 4
+    assert s["success_ci95"] == pytest.approx(list(wilson_interval(3, 4)))
+    assert {k: v["episodes"] for k, v in s["per_arch_type"].items()} == {"I": 2, "VII": 1, "Vb": 1}
+    assert s["per_arch_type"]["I"]["success"] == 0.5
+    assert s["per_branch"]["lsa"]["success"] == 1.0 and s["per_branch"]["lcca"]["success"] == 0.0
+    assert arch_type_of("custom-0123abcd") == "custom"
