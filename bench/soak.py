@@ -1,0 +1,185 @@
+"""Soak: the simulator for a million control steps over a thousand arches of the paper's distribution.
+
+    python bench/soak.py [--steps 1000000] [--arches 1000] [--workers 2] [--seed 0]
+        [--episode-steps 150] [--out bench/results/soak.json]
+
+Each arch (six types, width and height scale 0.7-1.3, drawn by seed) gets --steps / --arches
+control steps in episodes of --episode-steps: the J-tip wire from the insertion point, kinematic
+insertion (as the environment), commands alternating per episode between uniform random
+(translation and rotation speed in [-1, 1] of their limits) and forward-biased (translation in
+[-0.2, 1]). Arches are spread over --workers processes, which live for the whole run, so that a
+leak shows as growing resident memory.
+
+Reported: unhandled exceptions (anything but a SimulationError, which ends its episode and is
+counted per 10,000 episodes), the worst penetration at an accepted step (the most negative
+contact gap the simulator reports at the end of each step, checked every 25th step against the
+exact FCL distance), the time per step (median, p99, p99.9, worst; also without the distance
+field's bricks built on first read inside the step), Newton iterations per step
+(median, p99, max), the geometry time per arch, and each worker's resident memory over the run.
+Progress goes to stderr; ends with one JSON line of the figures, also written to --out with
+the commit and machine. Never fails on its figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from provenance import write_result  # noqa: E402
+
+PENETRATION_LIMIT_MM = 0.1
+EXACT_CHECK_EVERY = 25
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096 / 2**20
+
+
+def soak_arch(task):
+    """One arch: its episodes; returns per-step times and iterations and the arch's figures."""
+    index, seed, steps, episode_steps = task
+    from endoarch.anatomy import GeometryDistribution
+    from endoarch.sim import Simulation, SimulationError, WireSpec
+    from endoarch.sim.vessel import MM, VesselMesh
+
+    out = {"index": index, "pid": os.getpid(), "step_s": [], "build_s": [], "iterations": [], "episodes": 0, "sim_errors": 0, "errors": [],
+           "worst_gap_mm": 0.0, "worst_exact_gap_mm": 0.0, "geometry_s": 0.0, "arch": ""}
+    rng = np.random.default_rng([seed, index])
+    try:
+        t0 = time.perf_counter()
+        arch = GeometryDistribution.paper().sample(rng)
+        out["arch"] = arch.geometry_id
+        vessel = VesselMesh.from_lumen_mesh(arch.lumen_mesh(cache_dir=False))
+        sim = Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction,
+                         max_insertion_force=0.0)
+        field = vessel.distance_field()
+        out["geometry_s"] = time.perf_counter() - t0
+    except Exception:  # noqa: BLE001 -- the soak counts every failure instead of stopping
+        out["errors"].append("geometry: " + traceback.format_exc(limit=3))
+        out["rss_mb"] = rss_mb()
+        return out
+
+    done = 0
+    while done < steps:
+        forward = out["episodes"] % 2 == 1
+        out["episodes"] += 1
+        sim.reset()
+        for _ in range(min(episode_steps, steps - done)):
+            v = 40.0 * (rng.uniform(-0.2, 1.0) if forward else rng.uniform(-1.0, 1.0))
+            w = 3.14 * rng.uniform(-1.0, 1.0)
+            built = field.stats["lazy_build_seconds"]
+            t = time.perf_counter()
+            try:
+                stats = sim.step(v, w)
+            except SimulationError:
+                out["sim_errors"] += 1
+                done += 1
+                break
+            except Exception:  # noqa: BLE001
+                out["errors"].append(f"step: {traceback.format_exc(limit=3)}")
+                done += 1
+                break
+            out["step_s"].append(time.perf_counter() - t)
+            out["build_s"].append(field.stats["lazy_build_seconds"] - built)
+            out["iterations"].append(stats["newton_iterations"])
+            done += 1
+            c = sim.contacts()
+            if len(c["gap"]):
+                out["worst_gap_mm"] = min(out["worst_gap_mm"], float(c["gap"].min()))
+                if done % EXACT_CHECK_EVERY == 0:
+                    # The point's radius is what the field's distance exceeds the gap by; the exact
+                    # distance minus it is the gap on the mesh itself.
+                    pts = c["position"] * MM
+                    phi_field = field.sample(pts)[0] / MM
+                    phi_exact = field.sample_exact(pts)[0] / MM
+                    exact_gap = phi_exact - (phi_field - c["gap"])
+                    out["worst_exact_gap_mm"] = min(out["worst_exact_gap_mm"], float(exact_gap.min()))
+    out["rss_mb"] = rss_mb()
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=1_000_000)
+    ap.add_argument("--arches", type=int, default=1000)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--episode-steps", type=int, default=150)
+    ap.add_argument("--out", default=None, help="JSON output (default bench/results/soak.json)")
+    args = ap.parse_args()
+    for name in ("steps", "arches", "workers", "episode_steps"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name.replace('_', '-')} must be >= 1")
+
+    per_arch = [args.steps // args.arches + (1 if i < args.steps % args.arches else 0) for i in range(args.arches)]
+    tasks = [(i, args.seed, per_arch[i], args.episode_steps) for i in range(args.arches)]
+    step_s, build_s, iterations, errors, geometry_s, rss = [], [], [], [], [], {}
+    episodes = sim_errors = 0
+    worst_gap = worst_exact = 0.0
+    t0 = time.perf_counter()
+    ctx = mp.get_context("spawn")  # workers start clean (no inherited torch or thread state)
+    with ctx.Pool(args.workers) as pool:
+        for k, r in enumerate(pool.imap_unordered(soak_arch, tasks)):
+            step_s += r["step_s"]
+            build_s += r["build_s"]
+            iterations += r["iterations"]
+            episodes += r["episodes"]
+            sim_errors += r["sim_errors"]
+            errors += r["errors"]
+            geometry_s.append(r["geometry_s"])
+            worst_gap = min(worst_gap, r["worst_gap_mm"])
+            worst_exact = min(worst_exact, r["worst_exact_gap_mm"])
+            rss.setdefault(r["pid"], []).append(r["rss_mb"])
+            if (k + 1) % max(1, args.arches // 50) == 0 or k + 1 == args.arches:
+                el = time.perf_counter() - t0
+                print(f"[soak] {k + 1}/{args.arches} arches, {len(step_s)} steps, {episodes} episodes, "
+                      f"{sim_errors} simulation errors, {len(errors)} unhandled, worst gap {worst_gap:.3f} mm, "
+                      f"{el / 60:.1f} min", file=sys.stderr, flush=True)
+    wall = time.perf_counter() - t0
+
+    st = np.asarray(step_s) * 1e3
+    net = st - np.asarray(build_s) * 1e3
+
+    def tail(x):
+        return {q: round(float(np.percentile(x, p)), 3) for q, p in (("median", 50), ("p99", 99), ("p99.9", 99.9))} | {
+            "max": round(float(x.max()), 2)}
+    it = np.asarray(iterations)
+
+    def memory(series):
+        tenth = max(1, len(series) // 10)
+        return {"arches": len(series), "first_tenth_mean": round(float(np.mean(series[:tenth])), 1),
+                "last_tenth_mean": round(float(np.mean(series[-tenth:])), 1), "max": round(float(np.max(series)), 1)}
+    figures = {
+        "steps": int(len(st)), "arches": args.arches, "episodes": episodes, "workers": args.workers,
+        "seed": args.seed, "episode_steps": args.episode_steps, "wall_s": round(wall, 1),
+        "unhandled_exceptions": len(errors), "unhandled_examples": errors[:3],
+        "sim_error_episodes": sim_errors,
+        "sim_errors_per_10k_episodes": round(1e4 * sim_errors / max(1, episodes), 2),
+        "worst_gap_mm": round(worst_gap, 4), "worst_exact_gap_mm": round(worst_exact, 4),
+        "penetrations_beyond_0.1mm": int(worst_gap < -PENETRATION_LIMIT_MM or worst_exact < -PENETRATION_LIMIT_MM),
+        "step_ms": tail(st),
+        "step_ms_without_field_builds": tail(net),
+        "field_build_s_per_arch": round(float(np.sum(build_s)) / args.arches, 3),
+        "newton_iterations_per_step": {"median": float(np.median(it)), "p99": float(np.percentile(it, 99)),
+                                       "max": int(it.max())},
+        "geometry_s_per_arch": {"median": round(float(np.median(geometry_s)), 3),
+                                "max": round(float(np.max(geometry_s)), 3)},
+        "rss_mb_per_worker": [memory(series) for series in rss.values()],
+    }
+    out = write_result("soak", figures, args.out)
+    print(json.dumps(figures))
+    print(f"written to {out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
