@@ -9,6 +9,14 @@ Resume (``train(resume=run_dir)``) restores networks, optimisers, temperature, c
 learner's random states and the replay (all of it, or the newest ``checkpoint_replay_episodes``
 episodes). Workers restart with fresh environment seeds (a new generation), so a resumed run
 continues the same experiment but not bit for bit the same trajectory.
+
+A run killed at any moment (SIGKILL included) resumes from its last checkpoint: only the
+episodes and updates since then are lost. Every file is written to ``NAME.tmp``, fsynced and
+renamed over ``NAME``, so a kill mid-write leaves the previous file whole. ``replay.npz`` and
+``last.pt`` carry the same token; the replay is renamed first, so a kill between the two renames
+leaves a complete ``last.pt.tmp`` that resume rolls forward. On resume, ``episodes.csv`` and
+``eval.csv`` are cut back to the rows the checkpoint counts (the lost episodes' and evaluations'
+rows go) and TensorBoard hides the lost steps, so the logs continue without duplicates.
 """
 
 from __future__ import annotations
@@ -18,9 +26,11 @@ import json
 import math
 import os
 import random
+import secrets
 import time
 from collections import deque
 from datetime import datetime
+from io import StringIO
 from pathlib import Path
 
 import numpy as np
@@ -41,28 +51,80 @@ EVAL_FIELDS = ["env_steps", "episodes", "updates", "wall_s", "eval_episodes", "s
                "path_ratio", "max_contact_force", "mean_contact_force", "sim_errors"]
 
 
+class CheckpointError(ValueError):
+    """A run directory's checkpoint cannot be resumed from (missing, truncated, corrupt or
+    mismatched files). A ValueError, so the command line reports it as a one-line error."""
+
+
+def _write_durably(path: Path, write) -> Path:
+    """``write(file)`` into ``PATH.tmp``, flushed and fsynced; returns the temporary path."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    return tmp
+
+
+def _commit(tmp: Path, path: Path) -> None:
+    os.replace(tmp, path)  # atomic: readers see the whole old file or the whole new one
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)  # the rename itself survives a power cut
+    finally:
+        os.close(fd)
+
+
+def _atomic_write(path: Path, write) -> None:
+    _commit(_write_durably(path, write), path)
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    _atomic_write(path, lambda f: f.write(text.encode()))
+
+
+#: the files of a run directory that are written through NAME.tmp
+_ATOMIC_FILES = ("last.pt", "replay.npz", "best.pt", "summary.json", "config.json", "episodes.csv",
+                 "eval.csv")
+
+
 class _CsvLog:
-    def __init__(self, path: Path, fields: list[str]):
-        new = not path.exists()
+    """An append-only CSV log. Opening it keeps the header and the first ``keep`` rows, the ones
+    the (resumed) checkpoint counts: rows written after it belong to work a kill lost."""
+
+    def __init__(self, path: Path, fields: list[str], keep: int = 0):
+        rows = []
+        if path.exists():
+            with open(path, newline="") as f:
+                rows = list(csv.reader(f))
+        if len(rows) > keep + 1:
+            buf = StringIO(newline="")
+            csv.writer(buf).writerows(rows[:keep + 1])
+            _atomic_text(path, buf.getvalue())
         self.f = open(path, "a", newline="")
         self.w = csv.DictWriter(self.f, fieldnames=fields, extrasaction="ignore")
-        if new:
+        if not rows:
             self.w.writeheader()
 
     def row(self, d: dict) -> None:
         self.w.writerow(d)
         self.f.flush()
 
+    def sync(self) -> None:
+        self.f.flush()
+        os.fsync(self.f.fileno())
+
     def close(self):
         self.f.close()
 
 
-def _tensorboard(path: Path):
+def _tensorboard(path: Path, purge_step: int | None = None):
     try:
         from torch.utils.tensorboard import SummaryWriter
     except Exception:  # tensorboard is a dependency; a broken install only loses the TB logs
         return None
-    return SummaryWriter(str(path))
+    # purge_step: TensorBoard hides the earlier session's events from this step on (lost work)
+    return SummaryWriter(str(path), purge_step=purge_step)
 
 
 class Trainer:
@@ -88,6 +150,11 @@ class Trainer:
     # ------------------------------------------------------------------ checkpoints
     def save(self) -> None:
         cfg = self.cfg
+        for log in (getattr(self, "ep_log", None), getattr(self, "eval_log", None)):
+            if log is not None:
+                log.sync()  # the rows this checkpoint counts are on disk before it is
+        replay = self.replay.state(cfg.checkpoint_replay_episodes)
+        token = secrets.token_hex(8)
         ckpt = {"config": cfg.to_dict(), "sac": self.sac.state_dict(),
                 "counters": {"env_steps": self.env_steps, "episodes": self.episodes,
                              "version": self.version, "generation": self.generation,
@@ -95,17 +162,61 @@ class Trainer:
                              "next_ckpt": self.next_ckpt, "best_success": self.best_success,
                              "sim_errors": self.sim_errors},
                 "evals": self.evals,
+                "replay": {"token": token, "episodes": len(replay["lengths"]),
+                           "steps": int(replay["lengths"].sum())},
                 "rng": {"numpy": self.rng.bit_generator.state, "torch": torch.get_rng_state(),
                         "python": random.getstate()}}
-        tmp = self.run_dir / "last.pt.tmp"
-        torch.save(ckpt, tmp)
-        os.replace(tmp, self.run_dir / "last.pt")
-        tmp = self.run_dir / "replay.tmp.npz"
-        np.savez(tmp, **self.replay.state(cfg.checkpoint_replay_episodes))
-        os.replace(tmp, self.run_dir / "replay.npz")
+        # Both files complete on disk first, then the replay's rename, then last.pt's: a kill
+        # between the renames leaves a whole last.pt.tmp matching replay.npz (load rolls it forward).
+        replay_tmp = _write_durably(self.run_dir / "replay.npz", lambda f: np.savez(f, token=token, **replay))
+        ckpt_tmp = _write_durably(self.run_dir / "last.pt", lambda f: torch.save(ckpt, f))
+        _commit(replay_tmp, self.run_dir / "replay.npz")
+        _commit(ckpt_tmp, self.run_dir / "last.pt")
+
+    def _read_checkpoint(self, path: Path) -> dict:
+        try:
+            ckpt = torch.load(path, weights_only=False)
+            missing = {"sac", "counters", "evals", "rng"} - set(ckpt)
+        except Exception as e:  # torch/zip/pickle internals: say what is wrong, not where
+            raise CheckpointError(f"{path} is unreadable (truncated or corrupt?): {type(e).__name__}: "
+                                  f"{str(e).splitlines()[0] if str(e) else ''}; this run cannot resume "
+                                  "from it") from None
+        if missing:
+            raise CheckpointError(f"{path} is not a training checkpoint (no {', '.join(sorted(missing))})")
+        return ckpt
+
+    def _read_replay(self, path: Path) -> dict[str, np.ndarray]:
+        if not path.exists():
+            raise CheckpointError(f"{path} is missing: last.pt cannot resume without its replay")
+        try:
+            with np.load(path) as z:
+                return {k: z[k] for k in z.files}
+        except Exception as e:
+            raise CheckpointError(f"{path} is unreadable (truncated or corrupt?): {type(e).__name__}: "
+                                  f"{e}; this run cannot resume from it") from None
 
     def load(self) -> None:
-        ckpt = torch.load(self.run_dir / "last.pt", weights_only=False)
+        last = self.run_dir / "last.pt"
+        ckpt = self._read_checkpoint(last)
+        replay = self._read_replay(self.run_dir / "replay.npz")
+        saved = ckpt.get("replay")  # absent in checkpoints from before the token
+        token = str(replay.pop("token")) if "token" in replay else None
+        if saved is not None and saved["token"] != token:
+            # A kill between a save's two renames: its last.pt.tmp is whole and matches the replay.
+            pending = last.with_name("last.pt.tmp")
+            try:
+                newer = self._read_checkpoint(pending)
+            except CheckpointError:
+                newer = {}
+            if newer.get("replay", {}).get("token") != token:
+                raise CheckpointError(f"{self.run_dir}: replay.npz does not belong to last.pt (and no "
+                                      "matching last.pt.tmp): this run cannot resume")
+            _commit(pending, last)
+            ckpt, saved = newer, newer["replay"]
+        if saved is not None and (len(replay["lengths"]), int(replay["lengths"].sum())) != \
+                (saved["episodes"], saved["steps"]):
+            raise CheckpointError(f"{self.run_dir}: replay.npz holds {len(replay['lengths'])} episodes, "
+                                  f"last.pt saved {saved['episodes']}: this run cannot resume")
         self.sac.load_state_dict(ckpt["sac"])
         c = ckpt["counters"]
         self.env_steps, self.episodes, self.version = c["env_steps"], c["episodes"], c["version"]
@@ -117,12 +228,14 @@ class Trainer:
         self.rng.bit_generator.state = ckpt["rng"]["numpy"]
         torch.set_rng_state(ckpt["rng"]["torch"])
         random.setstate(ckpt["rng"]["python"])
-        with np.load(self.run_dir / "replay.npz") as z:
-            self.replay.load_state({k: z[k] for k in z.files})
+        self.replay.load_state(replay)
+        for name in _ATOMIC_FILES:  # leftovers of writes a kill interrupted
+            self.run_dir.joinpath(name + ".tmp").unlink(missing_ok=True)
 
     def save_policy(self, path: Path) -> None:
-        torch.save({"config": self.cfg.to_dict(), "actor": self.sac.actor.state_dict(),
-                    "env_steps": self.env_steps, "evals": self.evals}, path)
+        policy = {"config": self.cfg.to_dict(), "actor": self.sac.actor.state_dict(),
+                  "env_steps": self.env_steps, "evals": self.evals}
+        _atomic_write(Path(path), lambda f: torch.save(policy, f))
 
     def wall(self) -> float:
         return self.wall_before + (time.time() - self.t0)
@@ -186,9 +299,11 @@ class Trainer:
     def run(self) -> dict:
         cfg = self.cfg
         self.t0 = time.time()
-        self.ep_log = _CsvLog(self.run_dir / "episodes.csv", EPISODE_FIELDS)
-        self.eval_log = _CsvLog(self.run_dir / "eval.csv", EVAL_FIELDS)
-        self.tb = _tensorboard(self.run_dir / "tb")
+        # Logs continue from the checkpoint's counters (a fresh run: from nothing).
+        self.ep_log = _CsvLog(self.run_dir / "episodes.csv", EPISODE_FIELDS, keep=self.episodes)
+        self.eval_log = _CsvLog(self.run_dir / "eval.csv", EVAL_FIELDS, keep=len(self.evals))
+        self.tb = _tensorboard(self.run_dir / "tb",
+                               purge_step=self.env_steps + 1 if self.generation else None)
         self.recent: deque = deque(maxlen=100)
         self.recent_ratio: deque = deque(maxlen=100)
         self.last_losses: dict = {}
@@ -242,8 +357,8 @@ class Trainer:
                     self.evaluate()
                     self.next_eval += cfg.eval_every
                 if self.env_steps >= self.next_ckpt:
+                    self.next_ckpt += cfg.checkpoint_every  # before save: a resume must not redo it
                     self.save()
-                    self.next_ckpt += cfg.checkpoint_every
                 now = time.time()
                 if now - rate_t >= 5.0:
                     sps = (self.env_steps - rate_steps) / (now - rate_t)
@@ -270,7 +385,7 @@ class Trainer:
                    "episodes": self.episodes, "updates": self.sac.updates, "wall_s": round(self.wall(), 1),
                    "sim_error_episodes": self.sim_errors, "best_eval_success": self.best_success,
                    "final_eval": {k: v for k, v in self.evals[-1].items()}}
-        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+        _atomic_text(self.run_dir / "summary.json", json.dumps(summary, indent=2, default=str))
         self.ep_log.close()
         self.eval_log.close()
         if self.tb is not None:
@@ -302,7 +417,7 @@ def train(cfg: TrainConfig | None = None, *, resume: str | Path | None = None, p
         cfg = cfg or TrainConfig()
         run_dir = new_run_dir(cfg)
         trainer = Trainer(cfg, run_dir, progress)
-    (run_dir / "config.json").write_text(json.dumps(trainer.cfg.to_dict(), indent=2))
+    _atomic_text(run_dir / "config.json", json.dumps(trainer.cfg.to_dict(), indent=2))
     return trainer.run()
 
 
