@@ -42,6 +42,9 @@ def test_tiny_run_trains_evaluates_checkpoints_and_resumes(tmp_path, embedder):
     assert len(list((run / "tb").iterdir())) >= 1
     evals = _rows(run / "eval.csv")
     assert [int(r["env_steps"]) for r in evals][0] >= 60 and len(evals) >= 2
+    # one periodic evaluation per interval crossed, however far exploration ran past it
+    marks = [int(r["env_steps"]) // 60 for r in evals[:-1]]  # the last row: the final evaluation
+    assert marks == sorted(set(marks))
     episodes = _rows(run / "episodes.csv")
     assert sum(int(r["steps"]) for r in episodes) == s["env_steps"]
 

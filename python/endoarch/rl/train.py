@@ -51,6 +51,11 @@ EVAL_FIELDS = ["env_steps", "episodes", "updates", "wall_s", "eval_episodes", "s
                "path_ratio", "max_contact_force", "mean_contact_force", "sim_errors"]
 
 
+def _next_multiple(count: int, interval: int) -> int:
+    """The smallest multiple of ``interval`` above ``count``."""
+    return (count // interval + 1) * interval
+
+
 class CheckpointError(ValueError):
     """A run directory's checkpoint cannot be resumed from (missing, truncated, corrupt or
     mismatched files). A ValueError, so the command line reports it as a one-line error."""
@@ -353,12 +358,14 @@ class Trainer:
                     heating = self.env_steps < cfg.heatup_steps
                     self._broadcast(source)
                     updates_since_sync = 0
+                # The next multiple of the interval beyond the current count: when exploration ran
+                # past several (an evaluation stalled the learner), one evaluation covers them all.
                 if self.env_steps >= self.next_eval:
                     self.evaluate()
-                    self.next_eval += cfg.eval_every
+                    self.next_eval = _next_multiple(self.env_steps, cfg.eval_every)
                 if self.env_steps >= self.next_ckpt:
-                    self.next_ckpt += cfg.checkpoint_every  # before save: a resume must not redo it
-                    self.save()
+                    self.next_ckpt = _next_multiple(self.env_steps, cfg.checkpoint_every)  # before save:
+                    self.save()                                                          # a resume must not redo it
                 now = time.time()
                 if now - rate_t >= 5.0:
                     sps = (self.env_steps - rate_steps) / (now - rate_t)
