@@ -13,9 +13,11 @@ leak shows as growing resident memory.
 Reported: unhandled exceptions (anything but a SimulationError, which ends its episode and is
 counted per 10,000 episodes), the worst penetration at an accepted step (the most negative
 contact gap the simulator reports at the end of each step, checked every 25th step against the
-exact FCL distance), the time per step (median, p99, p99.9, worst; also without the distance
+exact distance), the time per step (median, p99, p99.9, worst; also without the distance
 field's bricks built on first read inside the step), Newton iterations per step
-(median, p99, max), the geometry time per arch, and each worker's resident memory over the run.
+(median, p99, max) and the hard stretches (at least 60 iterations per step for at least 5 steps
+in a row: where each starts, so that it can be replayed), the geometry time per arch, and each
+worker's resident memory over the run.
 Progress goes to stderr; ends with one JSON line of the figures, also written to --out with
 the commit and machine. Never fails on its figures.
 """
@@ -38,6 +40,8 @@ from provenance import write_result  # noqa: E402
 
 PENETRATION_LIMIT_MM = 0.1
 EXACT_CHECK_EVERY = 25
+HARD_ITERATIONS = 60  # a hard stretch: at least this many Newton iterations per step ...
+HARD_STEPS = 5        # ... for at least this many steps in a row
 
 
 def rss_mb() -> float:
@@ -52,7 +56,7 @@ def soak_arch(task):
     from endoarch.sim import Simulation, SimulationError, WireSpec
     from endoarch.sim.vessel import MM, VesselMesh
 
-    out = {"index": index, "pid": os.getpid(), "step_s": [], "build_s": [], "iterations": [], "episodes": 0, "sim_errors": 0, "errors": [],
+    out = {"index": index, "pid": os.getpid(), "step_s": [], "build_s": [], "iterations": [], "hard": [], "episodes": 0, "sim_errors": 0, "errors": [],
            "worst_gap_mm": 0.0, "worst_exact_gap_mm": 0.0, "geometry_s": 0.0, "arch": ""}
     rng = np.random.default_rng([seed, index])
     try:
@@ -74,7 +78,8 @@ def soak_arch(task):
         forward = out["episodes"] % 2 == 1
         out["episodes"] += 1
         sim.reset()
-        for _ in range(min(episode_steps, steps - done)):
+        run = 0  # consecutive steps of this episode at >= HARD_ITERATIONS
+        for k in range(min(episode_steps, steps - done)):
             v = 40.0 * (rng.uniform(-0.2, 1.0) if forward else rng.uniform(-1.0, 1.0))
             w = 3.14 * rng.uniform(-1.0, 1.0)
             built = field.stats["lazy_build_seconds"]
@@ -93,6 +98,10 @@ def soak_arch(task):
             out["build_s"].append(field.stats["lazy_build_seconds"] - built)
             out["iterations"].append(stats["newton_iterations"])
             done += 1
+            run = run + 1 if stats["newton_iterations"] >= HARD_ITERATIONS else 0
+            if run == HARD_STEPS:  # where it starts: (arch index, episode, step) reproduce it
+                out["hard"].append({"arch_index": index, "arch": out["arch"], "episode": out["episodes"] - 1,
+                                    "start_step": k - HARD_STEPS + 1, "forward": forward})
             c = sim.contacts()
             if len(c["gap"]):
                 out["worst_gap_mm"] = min(out["worst_gap_mm"], float(c["gap"].min()))
@@ -101,7 +110,7 @@ def soak_arch(task):
                     # distance minus it is the gap on the mesh itself.
                     pts = c["position"] * MM
                     phi_field = field.sample(pts)[0] / MM
-                    phi_exact = field.sample_exact(pts)[0] / MM
+                    phi_exact = field.sample_tree(pts)[0] / MM  # exact (tested against FCL)
                     exact_gap = phi_exact - (phi_field - c["gap"])
                     out["worst_exact_gap_mm"] = min(out["worst_exact_gap_mm"], float(exact_gap.min()))
     out["rss_mb"] = rss_mb()
@@ -123,7 +132,7 @@ def main():
 
     per_arch = [args.steps // args.arches + (1 if i < args.steps % args.arches else 0) for i in range(args.arches)]
     tasks = [(i, args.seed, per_arch[i], args.episode_steps) for i in range(args.arches)]
-    step_s, build_s, iterations, errors, geometry_s, rss = [], [], [], [], [], {}
+    step_s, build_s, iterations, errors, geometry_s, rss, hard = [], [], [], [], [], {}, []
     episodes = sim_errors = 0
     worst_gap = worst_exact = 0.0
     t0 = time.perf_counter()
@@ -136,6 +145,7 @@ def main():
             episodes += r["episodes"]
             sim_errors += r["sim_errors"]
             errors += r["errors"]
+            hard += r["hard"]
             geometry_s.append(r["geometry_s"])
             worst_gap = min(worst_gap, r["worst_gap_mm"])
             worst_exact = min(worst_exact, r["worst_exact_gap_mm"])
@@ -172,6 +182,8 @@ def main():
         "field_build_s_per_arch": round(float(np.sum(build_s)) / args.arches, 3),
         "newton_iterations_per_step": {"median": float(np.median(it)), "p99": float(np.percentile(it, 99)),
                                        "max": int(it.max())},
+        "hard_stretches": len(hard), "hard_stretches_per_10k_episodes": round(1e4 * len(hard) / max(1, episodes), 1),
+        "hard_stretch_examples": sorted(hard, key=lambda h: h["arch_index"])[:20],
         "geometry_s_per_arch": {"median": round(float(np.median(geometry_s)), 3),
                                 "max": round(float(np.max(geometry_s)), 3)},
         "rss_mb_per_worker": [memory(series) for series in rss.values()],
