@@ -38,3 +38,11 @@ def test_summary_groups_per_branch_and_arch_type():
     assert s["per_arch_type"]["I"]["success"] == 0.5
     assert s["per_branch"]["lsa"]["success"] == 1.0 and s["per_branch"]["lcca"]["success"] == 0.0
     assert arch_type_of("custom-0123abcd") == "custom"
+
+
+def test_forward_controller_pushes_straight():
+    from endoarch.rl.evaluation import ForwardController
+    c = ForwardController()
+    c.reset()
+    a = c.act(None)
+    assert a.dtype.name == "float32" and a.tolist() == [1.0, 0.0]

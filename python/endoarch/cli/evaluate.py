@@ -36,8 +36,9 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=None, help="episodes (default: the run's eval_episodes "
                                                               "or the whole eval set)")
     p.add_argument("--eval-max-steps", type=int, default=None, help="episode length (default: the run's)")
-    p.add_argument("--baselines", nargs="*", default=[], choices=["random", "expert", "lookahead"],
-                   help="also evaluate these controllers on the same episodes (expert: the scripted "
+    p.add_argument("--baselines", nargs="*", default=[], choices=["random", "forward", "expert", "lookahead"],
+                   help="also evaluate these controllers on the same episodes (forward: full insertion "
+                        "speed without rotation; expert: the scripted "
                         "privileged expert; lookahead: it with manoeuvres tried on the simulation, "
                         "the eval sets' selector, ~30 s per episode)")
     p.add_argument("--out", default=None, help="output directory (default: next to the checkpoint)")
@@ -45,7 +46,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     from endoarch.rl import load_policy
-    from endoarch.rl.evaluation import RandomController, evaluate, format_table
+    from endoarch.rl.evaluation import ForwardController, RandomController, evaluate, format_table
     from endoarch.rl.plots import plot_trajectories
 
     ckpt = Path(args.checkpoint)
@@ -71,6 +72,8 @@ def main(argv=None) -> int:
     controllers = {"sac-" + cfg.embedder: lambda env: policy}
     if "random" in args.baselines:
         controllers["random"] = lambda env: RandomController(0)
+    if "forward" in args.baselines:
+        controllers["forward"] = lambda env: ForwardController()
     if "expert" in args.baselines:
         controllers["expert"] = _expert_factory()
     if "lookahead" in args.baselines:

@@ -41,6 +41,17 @@ class RandomController:
         return self.rng.uniform(-1, 1, 2).astype(np.float32)
 
 
+class ForwardController:
+    """Full insertion speed, no rotation: what pushing straight ahead reaches (a task that this
+    baseline nearly solves does not show navigation)."""
+
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        return np.array([1.0, 0.0], dtype=np.float32)
+
+
 def evaluate(make_controller: Callable, env_kwargs: dict, n: int, *, eval_seed: int = 1_000_000,
              evalset: str | None = None, record: bool = False, cache_size: int = 8,
              progress=None) -> tuple[dict, list[dict]]:
