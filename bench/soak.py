@@ -11,7 +11,7 @@ insertion (as the environment), commands alternating per episode between uniform
 leak shows as growing resident memory.
 
 Reported: unhandled exceptions (anything but a SimulationError, which ends its episode and is
-counted per 10,000 episodes), the worst penetration at an accepted step (the most negative
+counted per 10,000 episodes, each with where it happened and its message), the worst penetration at an accepted step (the most negative
 contact gap the simulator reports at the end of each step, checked every 25th step against the
 exact distance), the time per step (median, p99, p99.9, worst; also without the distance
 field's bricks built on first read inside the step), Newton iterations per step
@@ -56,7 +56,8 @@ def soak_arch(task):
     from endoarch.sim import Simulation, SimulationError, WireSpec
     from endoarch.sim.vessel import MM, VesselMesh
 
-    out = {"index": index, "pid": os.getpid(), "step_s": [], "build_s": [], "iterations": [], "hard": [], "episodes": 0, "sim_errors": 0, "errors": [],
+    out = {"index": index, "pid": os.getpid(), "step_s": [], "build_s": [], "iterations": [], "hard": [],
+           "sim_error_cases": [], "episodes": 0, "sim_errors": 0, "errors": [],
            "worst_gap_mm": 0.0, "worst_exact_gap_mm": 0.0, "geometry_s": 0.0, "arch": ""}
     rng = np.random.default_rng([seed, index])
     try:
@@ -86,8 +87,10 @@ def soak_arch(task):
             t = time.perf_counter()
             try:
                 stats = sim.step(v, w)
-            except SimulationError:
+            except SimulationError as exc:
                 out["sim_errors"] += 1
+                out["sim_error_cases"].append({"arch_index": index, "arch": out["arch"], "episode": out["episodes"] - 1,
+                                               "step": k, "forward": forward, "error": str(exc)[:200]})
                 done += 1
                 break
             except Exception:  # noqa: BLE001
@@ -132,7 +135,7 @@ def main():
 
     per_arch = [args.steps // args.arches + (1 if i < args.steps % args.arches else 0) for i in range(args.arches)]
     tasks = [(i, args.seed, per_arch[i], args.episode_steps) for i in range(args.arches)]
-    step_s, build_s, iterations, errors, geometry_s, rss, hard = [], [], [], [], [], {}, []
+    step_s, build_s, iterations, errors, geometry_s, rss, hard, sim_cases = [], [], [], [], [], {}, [], []
     episodes = sim_errors = 0
     worst_gap = worst_exact = 0.0
     t0 = time.perf_counter()
@@ -146,6 +149,7 @@ def main():
             sim_errors += r["sim_errors"]
             errors += r["errors"]
             hard += r["hard"]
+            sim_cases += r["sim_error_cases"]
             geometry_s.append(r["geometry_s"])
             worst_gap = min(worst_gap, r["worst_gap_mm"])
             worst_exact = min(worst_exact, r["worst_exact_gap_mm"])
@@ -175,6 +179,7 @@ def main():
         "unhandled_exceptions": len(errors), "unhandled_examples": errors[:3],
         "sim_error_episodes": sim_errors,
         "sim_errors_per_10k_episodes": round(1e4 * sim_errors / max(1, episodes), 2),
+        "sim_error_cases": sorted(sim_cases, key=lambda c: c["arch_index"]),
         "worst_gap_mm": round(worst_gap, 4), "worst_exact_gap_mm": round(worst_exact, 4),
         "penetrations_beyond_0.1mm": int(worst_gap < -PENETRATION_LIMIT_MM or worst_exact < -PENETRATION_LIMIT_MM),
         "step_ms": tail(st),
