@@ -292,6 +292,16 @@ def test_bad_queries_and_options(capsule):
 
 
 # ----------------------------------------------------------------------------- lazy field
+def points_off_the_wall(lumen, n, lo_mm, hi_mm, rng):
+    """n random wall points moved by U(lo, hi) mm along the outward face normal (metres)."""
+    v, f = lumen.vertices, lumen.faces
+    tri = v[f[rng.integers(len(f), size=n)]]
+    p = np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], size=n), tri)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    return (p + rng.uniform(lo_mm, hi_mm, size=n)[:, None] * normal) * MM
+
+
 def test_lazy_field_equals_eager_on_an_arch(arch, arch_vessel):
     """The default (lazy) field against the eager build of the same mesh: bit for bit at points
     around the wall, and holding only the bricks read."""
@@ -299,13 +309,7 @@ def test_lazy_field_equals_eager_on_an_arch(arch, arch_vessel):
     eager = arch_vessel.distance_field(lazy=False)
     assert lazy.lazy and not eager.lazy
     assert lazy.stats["bricks_allocated"] == 0
-    rng = np.random.default_rng(3)
-    v, f = arch[1].vertices, arch[1].faces
-    tri = v[f[rng.integers(len(f), size=30_000)]]
-    p = np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], size=len(tri)), tri)
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.linalg.norm(n, axis=1)[:, None]
-    pts = (p - rng.uniform(-1.5, 3.0, size=len(tri))[:, None] * n) * MM
+    pts = points_off_the_wall(arch[1], 30_000, -3.0, 1.5, np.random.default_rng(3))
     (vl, gl, bl), (ve, ge, be) = lazy.sample(pts), eager.sample(pts)
     assert np.array_equal(bl, be) and np.array_equal(vl, ve) and np.array_equal(gl, ge)
     st = lazy.stats
@@ -352,13 +356,7 @@ class _EagerVessel(VesselMesh):
 def test_tree_exact_query_matches_fcl_outside_the_arch(arch, arch_sdf):
     """The contact's query beyond the band (the field's own triangle tree) against the exact FCL
     path, at points 0.5-6 mm outside the wall, where nothing else answers."""
-    rng = np.random.default_rng(8)
-    v, f = arch[1].vertices, arch[1].faces
-    tri = v[f[rng.integers(len(f), size=20_000)]]
-    p = np.einsum("ij,ijk->ik", rng.dirichlet([1.0, 1.0, 1.0], size=len(tri)), tri)
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.linalg.norm(n, axis=1)[:, None]
-    pts = (p + rng.uniform(0.5, 6.0, size=len(tri))[:, None] * n) * MM
+    pts = points_off_the_wall(arch[1], 20_000, 0.5, 6.0, np.random.default_rng(8))
     (vt, gt, bt), (vf, gf, bf) = arch_sdf.sample_tree(pts), arch_sdf.sample_exact(pts)
     assert bt.all() and bf.all() and (vt < 0).mean() > 0.95  # a few land inside a neighbouring branch
     np.testing.assert_allclose(vt, vf, rtol=0, atol=1e-15)
