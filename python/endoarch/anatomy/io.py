@@ -5,13 +5,16 @@ in other units on import (e.g. ``scale=10`` for the Vascular Model Repository's 
 from __future__ import annotations
 
 import json
+import numbers
+import os
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from .arch import AorticArch, Branch
-from .meshing import LumenMesh
+from .meshing import LumenMesh, is_closed_and_oriented, signed_volume
 
 CENTERLINE_FORMAT = "endoarch-centerlines"
 CENTERLINE_VERSION = 1
@@ -29,6 +32,40 @@ def _suffix(path, allowed: Sequence[str], what: str) -> str:
     return suffix
 
 
+def _input_file(path, allowed: Sequence[str], what: str) -> tuple[Path, str]:
+    suffix = _suffix(path, allowed, what)
+    path = Path(os.fspath(path))
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} file not found (or not a file): {path}")
+    return path, suffix
+
+
+def _check_scale(scale) -> float:
+    if isinstance(scale, bool) or not isinstance(scale, numbers.Real) or not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale must be a positive finite number, got {scale!r}")
+    return float(scale)
+
+
+@contextmanager
+def _reading(path: Path, what: str):
+    """Any failure of a third-party reader (or of the file's content) becomes a ValueError
+    that names the file."""
+    try:
+        yield
+    except MemoryError:
+        raise
+    except Exception as e:
+        if isinstance(e, ValueError) and str(path) in str(e):
+            raise
+        raise ValueError(f"{path}: cannot read this {what} file ({type(e).__name__}: {e})") from e
+
+
+def _check_points(path: Path, points: np.ndarray, what: str) -> None:
+    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
+    if len(bad):
+        raise ValueError(f"{path}: {len(bad)} {what} with non-finite coordinates (NaN or inf), first: {bad[0]}")
+
+
 # --------------------------------------------------------------------------- meshes
 
 def save_mesh(mesh: LumenMesh, path) -> None:
@@ -42,21 +79,35 @@ def save_mesh(mesh: LumenMesh, path) -> None:
 
 def load_mesh(path, scale: float = 1.0) -> LumenMesh:
     """Read a triangle surface; duplicate vertices are merged and the winding made outward
-    where the surface is closed."""
+    where the surface is closed (an open one is returned as it is; :func:`load_arch` refuses
+    it). ValueError naming the file if it cannot be read, has no triangles, non-finite
+    coordinates or face indices out of range; FileNotFoundError if it is missing."""
     import trimesh
-    if _suffix(path, MESH_SUFFIXES, "mesh") == ".vtp":
-        from .vtp import read_vtp
-        data = read_vtp(path)
-        faces = [p for p in data.polys if len(p) >= 3]
-        # Fan-triangulate polygons (VTP surfaces are almost always triangles already).
-        tris = [[p[0], p[k], p[k + 1]] for p in faces for k in range(1, len(p) - 1)]
-        tm = trimesh.Trimesh(data.points, np.array(tris, dtype=np.int64).reshape(-1, 3),
-                             process=True)
-    else:
-        tm = trimesh.load(str(path), force="mesh", process=True)
+    scale = _check_scale(scale)
+    path, suffix = _input_file(path, MESH_SUFFIXES, "mesh")
+    with _reading(path, "mesh"):
+        if suffix == ".vtp":
+            from .vtp import read_vtp
+            data = read_vtp(path)
+            faces = [p for p in data.polys if len(p) >= 3]
+            # Fan-triangulate polygons (VTP surfaces are almost always triangles already).
+            tris = [[p[0], p[k], p[k + 1]] for p in faces for k in range(1, len(p) - 1)]
+            vertices, faces = data.points, np.array(tris, dtype=np.int64).reshape(-1, 3)
+        else:
+            # Unprocessed first: processing would drop non-finite vertices silently.
+            raw = trimesh.load(str(path), force="mesh", process=False)
+            vertices, faces = raw.vertices, raw.faces
+        vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3) * scale
+        faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(faces) == 0:
+        raise ValueError(f"{path}: no triangles in the mesh file")
+    _check_points(path, vertices, "vertices")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise ValueError(f"{path}: face vertex indices out of range [0, {len(vertices)})")
+    tm = trimesh.Trimesh(vertices, faces, process=True)
     if tm.is_watertight:
         trimesh.repair.fix_normals(tm)
-    return LumenMesh(np.asarray(tm.vertices) * float(scale), np.asarray(tm.faces))
+    return LumenMesh(np.asarray(tm.vertices), np.asarray(tm.faces))
 
 
 # --------------------------------------------------------------------------- centerlines
@@ -101,9 +152,19 @@ def _tree_arrays(branches: Sequence[Branch], counts: np.ndarray) -> dict[str, np
 
 
 def _branches_from_records(records, scale: float) -> list[Branch]:
-    return [Branch(r["name"], np.asarray(r["centerline"], float) * scale,
-                   np.asarray(r["radii"], float) * scale, r["parent"], r["origin"])
-            for r in records]
+    branches = []
+    for r in records:
+        name, parent, origin = r["name"], r["parent"], r["origin"]
+        if not isinstance(name, str) or not (parent is None or isinstance(parent, str)):
+            raise ValueError(f"branch names and parents must be strings, got {name!r} / {parent!r}")
+        if origin is not None and (isinstance(origin, bool) or not isinstance(origin, numbers.Integral)):
+            raise ValueError(f"branch {name!r}: origin must be an integer index, got {origin!r}")
+        b = Branch(name, np.asarray(r["centerline"], float) * scale,
+                   np.asarray(r["radii"], float) * scale, parent, None if origin is None else int(origin))
+        if not np.isfinite(b.centerline).all():
+            raise ValueError(f"branch {name!r}: centerline has non-finite coordinates (NaN or inf)")
+        branches.append(b)
+    return branches
 
 
 def _radius_array(point_data: dict, path) -> np.ndarray:
@@ -177,10 +238,25 @@ def tree_from_polylines(lines: Sequence[tuple[np.ndarray, np.ndarray]],
 def load_centerlines(path, scale: float = 1.0, names: Sequence[str] | None = None,
                      merge_tol: float = 0.5) -> tuple[list[Branch], dict]:
     """Branches and metadata from JSON / NPZ (as written by :func:`save_centerlines`) or VTP
-    polylines with a radius point array (tree built by :func:`tree_from_polylines`)."""
-    suffix = _suffix(path, CENTERLINE_SUFFIXES, "centerline")
+    polylines with a radius point array (tree built by :func:`tree_from_polylines`).
+    ValueError naming the file if it cannot be read or holds no valid branch tree;
+    FileNotFoundError if it is missing."""
+    scale = _check_scale(scale)
+    if isinstance(merge_tol, bool) or not isinstance(merge_tol, numbers.Real) or not merge_tol >= 0 \
+            or not np.isfinite(merge_tol):
+        raise ValueError(f"merge_tol must be a finite number >= 0 (mm), got {merge_tol!r}")
+    path, suffix = _input_file(path, CENTERLINE_SUFFIXES, "centerline")
+    with _reading(path, "centerline"):
+        branches, meta = _read_centerlines(path, suffix, scale, names, merge_tol)
+        AorticArch(branches)  # the tree is consistent (one root, known parents, origins in range)
+    return branches, meta
+
+
+def _read_centerlines(path: Path, suffix: str, scale: float, names, merge_tol: float):
     if suffix == ".json":
         meta = json.loads(Path(path).read_text())
+        if not isinstance(meta, dict) or not isinstance(meta.get("branches"), list):
+            raise ValueError(f"{path}: not an endoarch centerline file (no 'branches' list)")
         return _branches_from_records(meta.pop("branches"), scale), meta
     if suffix == ".npz":
         with np.load(path, allow_pickle=False) as data:
@@ -193,6 +269,7 @@ def load_centerlines(path, scale: float = 1.0, names: Sequence[str] | None = Non
     if not data.lines:
         raise ValueError(f"{path}: no polylines (Lines) in the file")
     radius = _radius_array(data.point_data, path)
+    _check_points(path, data.points * scale, "points")
     lines = [(data.points[ids] * scale, radius[ids] * scale) for ids in data.lines]
     pd = data.point_data
     if "BranchParent" in pd and "BranchOrigin" in pd:  # written by save_centerlines
@@ -215,6 +292,12 @@ def load_arch(mesh_path, centerlines_path, *, scale: float = 1.0,
     """
     branches, meta = load_centerlines(centerlines_path, scale, names, merge_tol)
     mesh = load_mesh(mesh_path, scale) if mesh_path is not None else None
+    if mesh is not None and not (is_closed_and_oriented(mesh.faces) and signed_volume(mesh.vertices, mesh.faces) > 0):
+        # the simulator needs a closed, outward lumen (every edge in two faces, wound oppositely):
+        # say so here, naming the file
+        raise ValueError(f"{mesh_path}: the lumen mesh is not a closed, consistently oriented surface "
+                         "(open, non-manifold or duplicated faces); cap its open ends, or pass "
+                         "mesh_path=None to mesh the centerlines")
     params = dict(meta.get("params") or {})
     params.update({"source": "files", "mesh_path": None if mesh_path is None else
                    str(mesh_path), "centerlines_path": str(centerlines_path),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Mapping
 from typing import Any, Sequence
 
 import gymnasium as gym
@@ -131,9 +132,50 @@ def _fixed_geometry(item, i: int) -> AorticArch:
         if unknown or not {"arch_type", "seed"} <= set(item):
             raise ValueError(f"geometry[{i}]: a dict needs arch_type and seed and may have only "
                              f"{sorted(_GENERATE_KEYS)}; got keys {sorted(item)}")
-        return AorticArch.generate(**item)  # raises ValueError naming a bad field
+        arch = AorticArch.generate(**item)  # raises ValueError naming a bad field
+        # generate takes non-finite Euler angles; they would surface only in meshing
+        if not all(np.isfinite(b.centerline).all() for b in arch.branches.values()):
+            raise ValueError(f"geometry[{i}]: non-finite arch coordinates from rotation={item.get('rotation')!r}")
+        return arch
     raise ValueError(f"geometry[{i}] must be an AorticArch or a dict of AorticArch.generate "
                      f"arguments, got {type(item).__name__}")
+
+
+def _action_array(action) -> np.ndarray:
+    """``action`` as a (2,) float array clipped to [-1, 1]; ValueError / TypeError naming the
+    defect (non-finite values are refused, not clipped: they mean a broken policy)."""
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"action must be an array of shape (2,), got {action!r} ({e})") from None
+    if a.dtype.kind not in "biuf":
+        raise TypeError(f"action must be a real numeric array of shape (2,), got dtype {a.dtype}: {action!r}")
+    if a.shape != (2,):
+        raise ValueError(f"action must have shape (2,), got shape {a.shape}: {action!r}")
+    a = a.astype(np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action must be finite, got {action!r}")
+    return np.clip(a, -1.0, 1.0)
+
+
+def _target_option(target):
+    """The reset option ``target`` checked: None, a branch name, a finite 3-D point (mm) or
+    (branch name, point)."""
+    if target is None or isinstance(target, str):
+        return target
+    branch, point = None, target
+    if isinstance(target, (tuple, list)) and len(target) == 2 and isinstance(target[0], str):
+        branch, point = target
+    try:
+        point = np.asarray(point, dtype=np.float64)
+    except (TypeError, ValueError):
+        point = None
+    if point is None or point.shape != (3,):
+        raise ValueError("reset option target must be a branch name, a 3-D point in mm or "
+                         f"(branch, point), got {target!r}")
+    if not np.all(np.isfinite(point)):
+        raise ValueError(f"reset option target must be finite, got {target!r}")
+    return point.copy() if branch is None else (branch, point.copy())
 
 
 def _wire_to_dict(spec) -> dict:
@@ -162,7 +204,8 @@ class AorticArchNav(gym.Env):
     **Action** ``Box(-1, 1, (2,), float32)``: (translation, rotation) speed commands, scaled by
     ``max_translation_speed`` (mm/s, default 40) and ``max_rotation_speed`` (rad/s, default
     3.14), held for one control period ``1 / control_frequency`` s (default 7.5 Hz). Out of
-    range actions are clipped.
+    range actions are clipped; NaN / inf, another shape or a non-numeric dtype raise
+    ValueError / TypeError (the episode is unchanged).
 
     **Observation** ``Box(-1, 1, (16,), float32)``, all positions in the LAO tracking frame
     (patient frame rotated -25 deg about z then 5 deg about x; depth dropped; (x', z') relative
@@ -220,8 +263,9 @@ class AorticArchNav(gym.Env):
     diameter scale 0.75), a :class:`GeometryDistribution` or its ``to_dict()``, an
     :class:`AorticArch`, or a list of AorticArch / dicts of ``AorticArch.generate`` arguments
     (one picked uniformly per geometry change). Alternatively the shortcuts ``arch_types``,
-    ``seeds``, ``width_scale``, ``height_scale``, ``diameter_scale`` build a
-    GeometryDistribution (unset ones take the paper's values). ``geometry_change_interval``:
+    ``seeds``, ``width_scale``, ``height_scale``, ``diameter_scale``, ``seed_range`` build a
+    GeometryDistribution (unset ones take the paper's values; ``seed_range`` = [lo, hi) of the arch
+    seeds when no seed list is given, so that training and evaluation envs can share no arch). ``geometry_change_interval``:
     episodes per geometry (1 = a new one every episode). ``target_branches``: restrict targets
     to these branches. ``reset(options=...)`` accepts ``"geometry"`` (an AorticArch or a
     generate dict) and ``"target"`` (a branch name, a 3-D point in mm, or ``(branch, point)``)
@@ -248,7 +292,7 @@ class AorticArchNav(gym.Env):
 
     def __init__(self, geometry=None, *, arch_types: Sequence[str] | None = None,
                  seeds: Sequence[int] | None = None, width_scale=None, height_scale=None,
-                 diameter_scale=None, geometry_change_interval: int = 1,
+                 diameter_scale=None, seed_range=None, geometry_change_interval: int = 1,
                  target_branches: Sequence[str] | None = None, friction: float = 0.1,
                  max_insertion_force: float = 0.0,
                  control_frequency: float = 7.5, max_translation_speed: float = 40.0,
@@ -304,7 +348,8 @@ class AorticArchNav(gym.Env):
 
         shortcuts = {k: v for k, v in (("arch_types", arch_types), ("seeds", seeds),
                                        ("width_scale", width_scale), ("height_scale", height_scale),
-                                       ("diameter_scale", diameter_scale)) if v is not None}
+                                       ("diameter_scale", diameter_scale), ("seed_range", seed_range))
+                     if v is not None}
         self._distribution: GeometryDistribution | None = None
         self._fixed: list | None = None
         if shortcuts:
@@ -395,13 +440,13 @@ class AorticArchNav(gym.Env):
         return self._load(arch)
 
     def _pick_target(self, arch: AorticArch, target) -> tuple[str, np.ndarray]:
+        target = _target_option(target)
+        if isinstance(target, str):
+            return self._sample_target(arch, (target,))
+        if isinstance(target, tuple):
+            return target
         if target is not None:
-            if isinstance(target, str):
-                return self._sample_target(arch, (target,))
-            if isinstance(target, tuple) and len(target) == 2 and isinstance(target[0], str):
-                return target[0], np.asarray(target[1], dtype=float).reshape(3).copy()
-            point = np.asarray(target, dtype=float).reshape(3).copy()
-            return "custom", point
+            return "custom", target
         return self._sample_target(arch, self.target_branches)
 
     def _sample_target(self, arch: AorticArch, branches) -> tuple[str, np.ndarray]:
@@ -421,10 +466,15 @@ class AorticArchNav(gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        self._needs_reset = True  # until this reset succeeds
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"reset options must be a dict or None, got {type(options).__name__}: {options!r}")
         options = dict(options or {})
         unknown = set(options) - {"geometry", "target", "evalset_index"}
         if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; known: geometry, target, evalset_index")
+            raise ValueError(f"unknown reset options {sorted(unknown, key=repr)}; "
+                             "known: geometry, target, evalset_index")
+        _target_option(options.get("target"))  # before anything changes
         self._evalset_index = None
         if self.evalset is not None:
             self._evalset_entry(options)
@@ -490,9 +540,7 @@ class AorticArchNav(gym.Env):
     def step(self, action):
         if self._needs_reset or self.sim is None:
             raise RuntimeError("call reset() before step() (also after unpickling or episode end)")
-        a = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0)
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {action!r}")
+        a = _action_array(action)
         error = None
         try:
             self.simulate_command(a)
@@ -536,7 +584,7 @@ class AorticArchNav(gym.Env):
         speed limits) exactly as :meth:`step` does, without the episode's bookkeeping: for
         look-ahead controllers that try commands between ``sim.snapshot()`` and
         ``sim.restore()``. Raises SimulationError when the step fails."""
-        speed = np.clip(np.asarray(action, dtype=float).reshape(2), -1.0, 1.0) * self._action_scale
+        speed = _action_array(action) * self._action_scale
         self.sim.step(float(speed[0]), float(speed[1]), duration=self._dt)
 
     def reached(self, tip) -> bool:

@@ -19,8 +19,30 @@ SimulationError = _core.SimulationError
 CONTROL_PERIOD = 1.0 / 7.5
 
 
+def _real(value, name: str) -> float:
+    """A real scalar (int or float, numpy ones included; not bool, str or an array)."""
+    a = None if isinstance(value, (str, bytes)) else np.asarray(value)
+    if a is None or a.ndim != 0 or a.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    return float(a)
+
+
+def _int(value, name: str, minimum: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if value > 2**31 - 1:  # a C int in the core
+        raise ValueError(f"{name} must be at most {2**31 - 1}, got {value!r}")
+    return int(value)
+
+
 def _point_mm(value, name: str) -> np.ndarray:
-    p = np.asarray(value, dtype=np.float64)
+    try:
+        p = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a 3-vector of numbers, got {value!r}") from None
+    if p.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be a 3-vector of numbers, got {value!r}")
+    p = p.astype(np.float64)
     if p.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got {p.shape}")
     if not np.all(np.isfinite(p)):
@@ -67,18 +89,29 @@ class Simulation:
                  newton_tolerance: float = 1e-5, contact_stiffness: float = 1e4,
                  kinematic_twist: bool = False, max_insertion_force: float = 2.0,
                  hold_when_stuck: bool = True, snap_damping_rate: float = 1e4, wall_curvature: bool = True):
+        if not isinstance(wire_spec, _core.WireSpec):
+            raise TypeError(f"wire_spec must be an endoarch.sim.WireSpec, got {type(wire_spec).__name__}")
         for name, value in (("friction", friction), ("max_translation_speed", max_translation_speed),
                             ("max_rotation_speed", max_rotation_speed), ("sdf_spacing", sdf_spacing)):
+            value = _real(value, name)
             if not np.isfinite(value) or value < 0 or (value == 0 and name != "friction"):
                 raise ValueError(f"{name} must be a finite number {'>= 0' if name == 'friction' else '> 0'}, got {value}")
-        if not isinstance(substeps, (int, np.integer)) or substeps < 1:
-            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+        # The core checks the values of these; here only that they are numbers.
+        (tip_element_length, shaft_element_length, damping_rate, newton_tolerance, contact_stiffness,
+         max_insertion_force, snap_damping_rate) = (_real(v, n) for n, v in (
+            ("tip_element_length", tip_element_length), ("shaft_element_length", shaft_element_length),
+            ("damping_rate", damping_rate), ("newton_tolerance", newton_tolerance),
+            ("contact_stiffness", contact_stiffness), ("max_insertion_force", max_insertion_force),
+            ("snap_damping_rate", snap_damping_rate)))
+        substeps = _int(substeps, "substeps", 1)
+        max_newton_iterations = _int(max_newton_iterations, "max_newton_iterations", 1)
         self.insertion_point = _point_mm(insertion_point, "insertion_point")
         direction = _point_mm(insertion_direction, "insertion_direction")
-        norm = np.linalg.norm(direction)
-        if norm == 0:
+        biggest = np.max(np.abs(direction))
+        if biggest == 0:
             raise ValueError("insertion_direction must be non-zero")
-        self.insertion_direction = direction / norm
+        direction = direction / biggest  # no under/overflow in the norm
+        self.insertion_direction = direction / np.linalg.norm(direction)
         if vessel_mesh is None:
             self.vessel = None
             field = None
@@ -99,7 +132,7 @@ class Simulation:
 
     def reset(self, inserted_length: float = 0.0, rotation: float = 0.0) -> None:
         """Back to ``inserted_length`` mm inserted (rest shape) and ``rotation`` rad."""
-        self._core.reset(inserted_length * MM, rotation)
+        self._core.reset(_real(inserted_length, "inserted_length") * MM, _real(rotation, "rotation"))
 
     def snapshot(self):
         """The full state (wire, contact multipliers and anchors, insertion) as an opaque object;
@@ -122,9 +155,11 @@ class Simulation:
         re-linearised), and
         ``seconds_assembly``, ``seconds_factor``, ``seconds_solve``, ``seconds_contact_detection``
         (wall queries and expansions), ``seconds_total``."""
+        translation_speed = _real(translation_speed, "translation_speed")
+        rotation_speed = _real(rotation_speed, "rotation_speed")
         if not (np.isfinite(translation_speed) and np.isfinite(rotation_speed)):
             raise ValueError(f"speeds must be finite, got ({translation_speed}, {rotation_speed})")
-        return self._core.step(float(translation_speed) * MM, float(rotation_speed), float(duration))
+        return self._core.step(translation_speed * MM, rotation_speed, _real(duration, "duration"))
 
     def wire_positions(self) -> np.ndarray:
         """Deployed nodes, tip first, ending at the insertion point, (N, 3) mm."""
