@@ -1,6 +1,8 @@
 """Evaluation summaries: the Wilson interval against published values, groups per branch and per
 arch type."""
 
+import json
+
 import pytest
 
 from endoarch.rl.evaluation import arch_type_of, summarize, wilson_interval
@@ -46,3 +48,36 @@ def test_forward_controller_pushes_straight():
     c.reset()
     a = c.act(None)
     assert a.dtype.name == "float32" and a.tolist() == [1.0, 0.0]
+
+
+def test_background_evaluation_equals_the_inline_one():
+    """The same policy weights on the same fixed episodes: the evaluation process reports exactly
+    what evaluate() in this process does (episodes are deterministic)."""
+    import torch
+
+    from endoarch.rl import preset
+    from endoarch.rl.evaluation import BackgroundEvaluator, evaluate
+    from endoarch.rl.sac import ActorModel, Policy, SACSettings
+
+    cfg = preset("quick")
+    settings = SACSettings.from_config(cfg, 16, 2)
+    torch.manual_seed(3)
+    actor = ActorModel(settings)
+    weights = {k: v.detach().numpy().copy() for k, v in actor.state_dict().items()}
+    kw = dict(cfg.eval_env_kwargs(), max_episode_steps=25)
+    inline, _ = evaluate(lambda env: Policy(actor, deterministic=True), kw, 3, eval_seed=77)
+    bg = BackgroundEvaluator(settings, kw, 3, eval_seed=77)
+    try:
+        assert bg.submit({"env_steps": 5}, weights) and not bg.submit({"env_steps": 6}, weights)
+        done = None
+        for _ in range(240):
+            done = bg.poll(timeout=1.0)
+            if done is not None:
+                break
+        assert done is not None, "no result within 4 minutes"
+        meta, got_weights, summary = done
+        assert meta == {"env_steps": 5} and not bg.busy
+        assert json.dumps(summary, sort_keys=True) == json.dumps(inline, sort_keys=True)  # NaN-safe
+    finally:
+        bg.close()
+    assert not bg.proc.is_alive()

@@ -68,6 +68,51 @@ def test_tiny_run_trains_evaluates_checkpoints_and_resumes(tmp_path, embedder):
     assert a.shape == (2,) and np.all(np.abs(a) <= 1)
 
 
+FULL_TINY = ["embed_dim=8", "hidden=[16, 16]", "batch_size=4", "window=6", "burn_in=3",
+             "max_episode_steps=20", "heatup_steps=40", "steps_per_update=4", "total_steps=160",
+             "eval_every=80", "eval_episodes=2", "eval_max_steps=15", "checkpoint_every=80",
+             "num_workers=0", "max_minutes=None", "geometry_cache_size=2"]
+
+
+@pytest.mark.parametrize("embedder", ["lstm", "ff", "none"])
+def test_full_variation_presets_train_and_evaluate_on_held_out_arches(tmp_path, embedder):
+    """The full-variation presets (the paper's task) in a tiny run: they train on arches of the
+    training seed range, evaluate on the disjoint range, and write the run's files."""
+    from endoarch.rl.evaluation import RandomController, evaluate
+
+    cfg = apply_overrides(preset(f"full-{embedder}"), FULL_TINY + [f"runs_dir='{tmp_path}'", f"name='{embedder}'"])
+    assert cfg.embedder == embedder and cfg.seeds is None and cfg.target_branches is None
+    assert cfg.max_insertion_force == 0.0 and (cfg.max_episode_steps, cfg.eval_max_steps) == (20, 15)
+    s = train(cfg, progress=False)
+    run = tmp_path / embedder
+    for f in ("config.json", "episodes.csv", "eval.csv", "last.pt", "best.pt", "summary.json", "curves.png"):
+        assert (run / f).exists(), f
+    assert s["env_steps"] >= 160 and len(_rows(run / "eval.csv")) >= 2
+    trained = {r["geometry_id"] for r in _rows(run / "episodes.csv")}
+    seeds = {int(g.split("-s")[1].split("-")[0]) for g in trained}
+    assert seeds and max(seeds) < 2**30
+    # each training arch serves geometry_change_interval (4) episodes in a row
+    assert len(trained) <= -(-s["episodes"] // 4)
+    _, records = evaluate(lambda env: RandomController(0), cfg.eval_env_kwargs(), 3, eval_seed=cfg.eval_seed)
+    held_out = {int(r["geometry_id"].split("-s")[1].split("-")[0]) for r in records}
+    assert min(held_out) >= 2**30 and len(held_out) == 3
+
+
+def test_background_evaluation_run(tmp_path):
+    """Periodic evaluations in their own process: rows logged in step order, best.pt the policy
+    of the best one, the final evaluation in the learner at the last step."""
+    cfg = _tiny(tmp_path, "eval_in_background=True", "name='bg'", "total_steps=200")
+    s = train(cfg, progress=False)
+    rows = _rows(tmp_path / "bg" / "eval.csv")
+    steps = [int(r["env_steps"]) for r in rows]
+    assert len(rows) >= 2 and steps == sorted(steps) and steps[-1] == s["env_steps"]
+    best = torch.load(tmp_path / "bg" / "best.pt", weights_only=False)
+    best_row = max(rows, key=lambda r: float(r["success"]))
+    assert float(best_row["success"]) == s["best_eval_success"] or s["best_eval_success"] == 0.0
+    assert best["env_steps"] in steps
+    load_policy(tmp_path / "bg" / "best.pt")
+
+
 def test_inline_training_is_reproducible(tmp_path):
     out = []
     for name in ("a", "b"):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import json
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +22,15 @@ class TrainConfig:
     arch_types: list[str] = field(default_factory=lambda: ["I", "II", "IV", "V", "VI", "VII"])
     """Arch types of the training distribution (the paper: all six; V = Va/Vb)."""
     seeds: list[int] | None = None
-    """Arch seeds to draw from; None = the full range (the paper's full variation)."""
+    """Arch seeds to draw from; None = every seed of seed_range (the paper's full variation)."""
+    seed_range: list[int] | None = None
+    """[lo, hi) of the training arch seeds when seeds is None (None: all of [0, 2**31))."""
+    eval_seed_range: list[int] | None = None
+    """[lo, hi) of the evaluation episodes' arch seeds (None: those of training): a range disjoint
+    from seed_range (and seeds) evaluates on arches never trained on."""
+    geometry_change_interval: int = 1
+    """Training episodes per geometry (1: a new arch every episode, the paper's). Evaluation
+    always draws a new one per episode."""
     width_scale: list[float] = field(default_factory=lambda: [0.7, 1.3])
     """Width scale interval [lo, hi] (a single number as [x, x])."""
     height_scale: list[float] = field(default_factory=lambda: [0.7, 1.3])
@@ -102,6 +111,10 @@ class TrainConfig:
     """Evaluation episode length (paper: 450 = 60 s)."""
     evalset: str | None = None
     """An eval-set JSON (endoarch-evalset) used instead of seeded episodes."""
+    eval_in_background: bool = False
+    """Periodic evaluations in a process of their own while training goes on (one at a time; an
+    evaluation due while one runs is skipped), instead of in the learner, which pauses for them.
+    The final evaluation runs in the learner after exploration has ended, either way."""
 
     # ---------------------------------------------------------------- system
     num_workers: int = 1
@@ -129,13 +142,72 @@ class TrainConfig:
 
     # ------------------------------------------------------------------ helpers
     def validate(self) -> "TrainConfig":
+        # Types first, from the annotations: a file or a key=value override can hold anything.
+        def conforms(v, kind: str) -> bool:
+            if kind == "int":
+                return isinstance(v, int) and not isinstance(v, bool)
+            if kind == "float":
+                return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            if kind == "str":
+                return isinstance(v, str)
+            if kind == "bool":
+                return isinstance(v, bool)
+            if kind.startswith("list["):
+                return isinstance(v, (list, tuple)) and all(conforms(x, kind[5:-1]) for x in v)
+            return True
+
+        for f in dataclasses.fields(self):
+            v, kind = getattr(self, f.name), str(f.type)
+            optional = kind.endswith(" | None")
+            kind = kind.removesuffix(" | None")
+            if v is None and optional:
+                continue
+            if kind == "list[str]" and isinstance(v, str):
+                v = [v]  # arch_types=I
+            if f.name in ("width_scale", "height_scale") and (conforms(v, "float") or isinstance(v, (list, tuple))):
+                # a number, [lo, hi] or a union of intervals: GeometryDistribution checks below
+                v = [v, v] if conforms(v, "float") else v
+            elif not conforms(v, kind):
+                what = {"int": "an integer", "float": "a finite number", "str": "a string", "bool": "True or False",
+                        "list[int]": "a list of integers", "list[str]": "a list of strings"}.get(kind, kind)
+                raise ValueError(f"{f.name} must be {what}{' or None' if optional else ''}, got {v!r:.200}")
+            setattr(self, f.name, list(v) if isinstance(v, tuple) else v)
+        for name in ("seed", "eval_seed"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name, v in (("geometry_cache_size", self.geometry_cache_size - 1), ("friction", self.friction),
+                        ("lr_end_factor", self.lr_end_factor),
+                        ("checkpoint_replay_episodes", self.checkpoint_replay_episodes or 0)):
+            if v < 0:
+                raise ValueError(f"{name} must be >= {1 if name == 'geometry_cache_size' else 0}, "
+                                 f"got {getattr(self, name)!r}")
+        for name in ("embedder_lr", "max_minutes"):
+            if getattr(self, name) is not None and not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be None or > 0, got {getattr(self, name)!r}")
+        if self.target_branches is not None and not self.target_branches:
+            raise ValueError("target_branches must be None or name at least one branch")
+        from endoarch.anatomy import GeometryDistribution
+        GeometryDistribution(arch_types=tuple(self.arch_types), seeds=self.seeds,  # ValueError naming the field
+                             width_scale=self.width_scale, height_scale=self.height_scale,
+                             diameter_scale=self.diameter_scale)
+        try:
+            import torch
+        except ImportError:
+            torch = None
+        if torch is not None:
+            try:
+                torch.device(self.device)
+            except (RuntimeError, ValueError) as e:
+                raise ValueError(f"device must be a torch device such as 'cpu' or 'cuda', got {self.device!r} "
+                                 f"({e})") from None
         if self.embedder not in ("lstm", "ff", "none"):
             raise ValueError(f"embedder must be 'lstm', 'ff' or 'none', got {self.embedder!r}")
         if self.sampling not in ("episodes", "windows"):
             raise ValueError(f"sampling must be 'episodes' or 'windows', got {self.sampling!r}")
         for name in ("embed_dim", "batch_size", "window", "replay_episodes", "total_steps",
                      "eval_every", "eval_episodes", "eval_max_steps", "max_episode_steps",
-                     "checkpoint_every", "log_every_episodes", "torch_threads", "weight_sync_every"):
+                     "checkpoint_every", "log_every_episodes", "torch_threads", "weight_sync_every",
+                     "geometry_change_interval"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -152,6 +224,22 @@ class TrainConfig:
             raise ValueError(f"hidden must be a non-empty list of layer widths, got {self.hidden!r}")
         if self.exploration_noise < 0 or self.grad_clip < 0:
             raise ValueError("exploration_noise and grad_clip must be >= 0")
+        for name in ("seed_range", "eval_seed_range"):
+            r = getattr(self, name)
+            if r is not None and not (isinstance(r, (list, tuple)) and len(r) == 2
+                                      and all(isinstance(x, int) and not isinstance(x, bool) for x in r)
+                                      and 0 <= r[0] < r[1] <= 2**31):
+                raise ValueError(f"{name} must be None or [lo, hi) with 0 <= lo < hi <= 2**31, got {r!r}")
+        if self.eval_seed_range is not None:
+            lo, hi = self.eval_seed_range
+            train_lo, train_hi = self.seed_range or [0, 2**31]
+            if self.seeds is not None:
+                clash = sorted(s for s in self.seeds if lo <= s < hi)
+                if clash:
+                    raise ValueError(f"training seeds {clash[:5]} lie in eval_seed_range {self.eval_seed_range}")
+            elif lo < train_hi and train_lo < hi:
+                raise ValueError(f"eval_seed_range {self.eval_seed_range} overlaps the training seed range "
+                                 f"[{train_lo}, {train_hi})")
         if not float(self.max_insertion_force) >= 0:
             raise ValueError(f"max_insertion_force must be >= 0 (0 = kinematic), got {self.max_insertion_force!r}")
         return self
@@ -161,10 +249,12 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        if not isinstance(d, dict):
+            raise TypeError(f"a config must be a dict of fields, got {type(d).__name__}")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names
         if unknown:
-            raise ValueError(f"unknown config keys {sorted(unknown)}; known: {sorted(names)}")
+            raise ValueError(f"unknown config keys {sorted(unknown, key=repr)}; known: {sorted(names)}")
         return cls(**d).validate()
 
     def env_kwargs(self) -> dict[str, Any]:
@@ -173,12 +263,17 @@ class TrainConfig:
                 "seeds": None if self.seeds is None else list(self.seeds),
                 "width_scale": tuple(self.width_scale), "height_scale": tuple(self.height_scale),
                 "diameter_scale": float(self.diameter_scale),
+                "seed_range": None if self.seed_range is None else [int(x) for x in self.seed_range],
+                "geometry_change_interval": int(self.geometry_change_interval),
                 "target_branches": self.target_branches, "friction": self.friction,
                 "max_insertion_force": float(self.max_insertion_force), "mode": "train", "max_episode_steps": self.max_episode_steps}
 
     def eval_env_kwargs(self) -> dict[str, Any]:
         kw = self.env_kwargs()
-        kw.update(mode="eval", max_episode_steps=self.eval_max_steps)
+        kw.update(mode="eval", max_episode_steps=self.eval_max_steps, geometry_change_interval=1)
+        if self.eval_seed_range is not None:
+            # held-out arches: a seed range of their own instead of the training seeds
+            kw.update(seeds=None, seed_range=[int(x) for x in self.eval_seed_range])
         return kw
 
 
@@ -205,6 +300,27 @@ _QUICK = dict(arch_types=["I"], seeds=[0, 1], width_scale=[1.0, 1.0], height_sca
               eval_seed=1_000_000, num_workers=1, checkpoint_every=15_000, log_every_episodes=20,
               geometry_cache_size=4)
 
+# The paper's experiment, full variation, sized for a 2-core machine: all six arch types, width
+# and height scale 0.7-1.3, diameter scale 0.75, targets in every supra-aortic branch, kinematic
+# insertion, 150-step training and 450-step evaluation episodes, the paper's reward. Training
+# arches come from seeds [0, 2**30), evaluation arches from [2**30, 2**31): the fixed evaluation
+# set (200 seeded episodes, not filtered by reachability) holds no arch trained on. Where it
+# departs from the paper, and why: networks a CPU learner updates at the paper's 1:20 ratio
+# (LSTM 128 and 2 x 256 instead of 500 and 4 x 900), window sampling, a 50k-step heat-up (5e5),
+# rewards scaled by 20 inside the learner (as the quick preset: the paper's ~0.005 per step is
+# small next to the entropy bonus), and each training arch kept for 4 episodes (a new arch costs
+# several episodes' worth of CPU in meshing and distance-field bricks); evaluations run in a
+# process of their own so that the learner does not pause for them; 3.5e6 steps, as the paper's
+# result, within 2.5 hours of wall time.
+_FULL = dict(arch_types=["I", "II", "IV", "V", "VI", "VII"], seeds=None, seed_range=[0, 2**30],
+             eval_seed_range=[2**30, 2**31], width_scale=[0.7, 1.3], height_scale=[0.7, 1.3],
+             diameter_scale=0.75, target_branches=None, max_insertion_force=0.0, max_episode_steps=150,
+             eval_max_steps=450, embed_dim=128, hidden=[256, 256], lr=3e-4, reward_scale=20.0,
+             sampling="windows", window=16, burn_in=8, batch_size=32, steps_per_update=20.0,
+             heatup_steps=50_000, total_steps=3_500_000, max_minutes=140.0, eval_every=250_000,
+             eval_episodes=200, eval_seed=1_000_000, eval_in_background=True, num_workers=1,
+             checkpoint_every=100_000, geometry_change_interval=4, geometry_cache_size=8)
+
 PRESETS: dict[str, dict[str, Any]] = {
     "quick": _QUICK,
     "paper-lstm": dict(_PAPER, embedder="lstm"),
@@ -213,6 +329,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "cpu-lstm": dict(_CPU, embedder="lstm"),
     "cpu-ff": dict(_CPU, embedder="ff"),
     "cpu-none": dict(_CPU, embedder="none"),
+    "full-lstm": dict(_FULL, embedder="lstm"),
+    "full-ff": dict(_FULL, embedder="ff"),
+    "full-none": dict(_FULL, embedder="none"),
 }
 
 
@@ -240,22 +359,25 @@ def load_config(spec: str | Path | None) -> TrainConfig:
 
 
 def _parse_value(text: str) -> Any:
-    low = text.strip().lower()
+    text = text.strip()
+    low = text.lower()
     if low in ("none", "null"):
         return None
     if low in ("true", "false"):
         return low == "true"
     try:
         return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
+    except (ValueError, SyntaxError, TypeError, RecursionError, MemoryError):  # a bare word: a string
         return text
 
 
 def apply_overrides(cfg: TrainConfig, overrides: list[str]) -> TrainConfig:
     """``key=value`` strings (values as Python literals: 3e-4, [256, 256], None, lstm)."""
+    if isinstance(overrides, str) or not isinstance(overrides, (list, tuple)):
+        raise TypeError(f"overrides must be a list of 'key=value' strings, got {overrides!r}")
     d = cfg.to_dict()
     for item in overrides:
-        if "=" not in item:
+        if not isinstance(item, str) or "=" not in item:
             raise ValueError(f"override {item!r} must look like key=value")
         key, value = item.split("=", 1)
         key = key.strip().replace("-", "_")

@@ -10,6 +10,9 @@ A controller is anything with ``reset()`` and ``act(obs) -> action``; a factory
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import queue
+import traceback
 from collections import defaultdict
 from typing import Callable
 
@@ -161,3 +164,83 @@ def format_table(results: dict[str, dict]) -> str:
                 cells.append(f"{100 * pg['success']:6.1f}% ({pg['episodes']:3d})" if pg else f"{'-':>12}")
             lines.append(f"{name:<14} " + " ".join(f"{c:>12}" for c in cells))
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- evaluation beside training
+
+def _evaluator_main(settings, env_kwargs: dict, n: int, eval_seed: int, evalset, cache_size: int,
+                    jobs, results) -> None:
+    import torch
+
+    from .sac import ActorModel, Policy, load_actor_weights
+
+    torch.set_num_threads(1)
+    parent = mp.parent_process()
+    actor = ActorModel(settings)
+    while True:
+        try:
+            job = jobs.get(timeout=1.0)
+        except queue.Empty:
+            if parent is not None and not parent.is_alive():
+                return  # the learner was killed: do not linger as an orphan
+            continue
+        if job is None:
+            return
+        meta, weights = job
+        try:
+            load_actor_weights(actor, weights)
+            summary, _ = evaluate(lambda env: Policy(actor, deterministic=True), env_kwargs, n,
+                                  eval_seed=eval_seed, evalset=evalset, cache_size=cache_size)
+            results.put((meta, weights, summary, None))
+        except Exception:  # reported to the learner, which raises it
+            results.put((meta, weights, None, traceback.format_exc()))
+
+
+class BackgroundEvaluator:
+    """Evaluates snapshots of the policy in a process of its own while training goes on.
+
+    ``submit(meta, weights)`` starts one evaluation (of actor weights as ``SAC.actor_weights()``
+    gives them) unless one is running (returns False then: the learner does not queue them up);
+    ``poll(timeout)`` returns ``(meta, weights, summary)`` of a finished one or None. The fixed
+    episodes and their results are those of :func:`evaluate` in the learner (deterministic per
+    episode), only later.
+    """
+
+    def __init__(self, settings, env_kwargs: dict, n: int, *, eval_seed: int = 1_000_000,
+                 evalset: str | None = None, cache_size: int = 8):
+        ctx = mp.get_context("spawn")
+        self.jobs, self.results = ctx.Queue(), ctx.Queue()
+        self.proc = ctx.Process(target=_evaluator_main, name="endoarch-evaluator", daemon=True,
+                                args=(settings, env_kwargs, n, eval_seed, evalset, cache_size,
+                                      self.jobs, self.results))
+        self.proc.start()
+        self.busy = False
+
+    def submit(self, meta: dict, weights: dict) -> bool:
+        if self.busy:
+            return False
+        self.jobs.put((meta, weights))
+        self.busy = True
+        return True
+
+    def poll(self, timeout: float = 0.0):
+        try:
+            meta, weights, summary, error = self.results.get(timeout=timeout) if timeout > 0 else \
+                self.results.get_nowait()
+        except queue.Empty:
+            if self.busy and not self.proc.is_alive():
+                raise RuntimeError("the evaluation process has exited") from None
+            return None
+        self.busy = False
+        if error is not None:
+            raise RuntimeError(f"background evaluation failed:\n{error}")
+        return meta, weights, summary
+
+    def close(self) -> None:
+        self.jobs.put(None)
+        self.proc.join(timeout=5)
+        if self.proc.is_alive():
+            self.proc.terminate()
+        for q in (self.jobs, self.results):
+            q.cancel_join_thread()
+            q.close()

@@ -38,7 +38,7 @@ import torch
 
 from .collect import InlineSource, ProcessSource
 from .config import TrainConfig
-from .evaluation import evaluate
+from .evaluation import BackgroundEvaluator, evaluate
 from .replay import EpisodeReplay
 from .sac import SAC, ActorModel, Policy, SACSettings
 
@@ -237,9 +237,11 @@ class Trainer:
         for name in _ATOMIC_FILES:  # leftovers of writes a kill interrupted
             self.run_dir.joinpath(name + ".tmp").unlink(missing_ok=True)
 
-    def save_policy(self, path: Path) -> None:
-        policy = {"config": self.cfg.to_dict(), "actor": self.sac.actor.state_dict(),
-                  "env_steps": self.env_steps, "evals": self.evals}
+    def save_policy(self, path: Path, weights: dict | None = None, env_steps: int | None = None) -> None:
+        """The policy (the current one, or actor `weights` taken at `env_steps`) as a loadable file."""
+        actor = self.sac.actor.state_dict() if weights is None else {k: torch.as_tensor(v) for k, v in weights.items()}
+        policy = {"config": self.cfg.to_dict(), "actor": actor,
+                  "env_steps": self.env_steps if env_steps is None else env_steps, "evals": self.evals}
         _atomic_write(Path(path), lambda f: torch.save(policy, f))
 
     def wall(self) -> float:
@@ -247,22 +249,31 @@ class Trainer:
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> dict:
+        """Evaluates the current policy here, in the learner (which pauses meanwhile)."""
         cfg = self.cfg
         actor = ActorModel(self.settings)
         actor.load_state_dict(self.sac.actor.state_dict())
         summary, _ = evaluate(lambda env: Policy(actor, deterministic=True), cfg.eval_env_kwargs(),
                               cfg.eval_episodes, eval_seed=cfg.eval_seed, evalset=cfg.evalset,
                               cache_size=cfg.geometry_cache_size)
-        row = {**summary, "eval_episodes": summary["episodes"], "env_steps": self.env_steps,
-               "episodes": self.episodes, "updates": self.sac.updates, "wall_s": round(self.wall(), 1)}
+        return self._record_eval(summary, self._eval_meta(), self.sac.actor_weights())
+
+    def _eval_meta(self) -> dict:
+        """The training counters an evaluation of the current policy is logged with."""
+        return {"env_steps": self.env_steps, "episodes": self.episodes, "updates": self.sac.updates,
+                "wall_s": round(self.wall(), 1)}
+
+    def _record_eval(self, summary: dict, meta: dict, weights: dict) -> dict:
+        """Logs an evaluation of the policy `weights` taken at `meta`; keeps it as best.pt if best."""
+        row = {**summary, "eval_episodes": summary["episodes"], **meta}
         self.evals.append(row)
         self.eval_log.row(row)
         if self.tb is not None:
             for k in ("success", "average_translation_speed", "trajectory_length", "max_contact_force", "return"):
-                self.tb.add_scalar(f"eval/{k}", row[k], self.env_steps)
+                self.tb.add_scalar(f"eval/{k}", row[k], meta["env_steps"])
         if summary["success"] > self.best_success:
             self.best_success = summary["success"]
-            self.save_policy(self.run_dir / "best.pt")
+            self.save_policy(self.run_dir / "best.pt", weights, meta["env_steps"])
         try:
             from .plots import plot_runs
             plot_runs([self.run_dir], self.run_dir / "curves.png")
@@ -320,6 +331,11 @@ class Trainer:
             source = ProcessSource(env_kwargs, self.settings, cfg.seed, cfg.num_workers,
                                    cfg.exploration_noise, cfg.geometry_cache_size, cfg.torch_threads,
                                    self.generation)
+        self.evaluator = None
+        if cfg.eval_in_background:
+            self.evaluator = BackgroundEvaluator(self.settings, cfg.eval_env_kwargs(), cfg.eval_episodes,
+                                                 eval_seed=cfg.eval_seed, evalset=cfg.evalset,
+                                                 cache_size=cfg.geometry_cache_size)
         bar = None
         if self.show_progress:
             from tqdm import tqdm
@@ -330,6 +346,7 @@ class Trainer:
         rate_t, rate_steps, rate_updates = time.time(), self.env_steps, self.sac.updates
         sps = ups = 0.0
         last_line = time.time()
+        finished = False  # the loop ended normally (not by an exception)
         try:
             self._broadcast(source)
             heating = self.env_steps < cfg.heatup_steps
@@ -361,8 +378,13 @@ class Trainer:
                 # The next multiple of the interval beyond the current count: when exploration ran
                 # past several (an evaluation stalled the learner), one evaluation covers them all.
                 if self.env_steps >= self.next_eval:
-                    self.evaluate()
+                    if self.evaluator is None:
+                        self.evaluate()
+                    else:  # skipped while the previous one still runs
+                        self.evaluator.submit(self._eval_meta(), self.sac.actor_weights())
                     self.next_eval = _next_multiple(self.env_steps, cfg.eval_every)
+                if self.evaluator is not None and (done := self.evaluator.poll()) is not None:
+                    self._record_eval(done[2], done[0], done[1])
                 if self.env_steps >= self.next_ckpt:
                     self.next_ckpt = _next_multiple(self.env_steps, cfg.checkpoint_every)  # before save:
                     self.save()                                                          # a resume must not redo it
@@ -381,10 +403,21 @@ class Trainer:
                 if bar is not None:
                     bar.set_postfix_str(f"succ {np.mean(self.recent) if self.recent else 0:.2f} "
                                         f"eval {ev:.2f} {sps:.0f} st/s {ups:.0f} upd/s", refresh=False)
+            finished = True
         finally:
             source.close()
             if bar is not None:
                 bar.close()
+            if self.evaluator is not None and not finished:
+                self.evaluator.close()
+        if self.evaluator is not None:
+            try:  # the running evaluation is logged before the final one (rows stay in order)
+                while self.evaluator.busy:
+                    done = self.evaluator.poll(timeout=1.0)
+                    if done is not None:
+                        self._record_eval(done[2], done[0], done[1])
+            finally:
+                self.evaluator.close()
         if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
             self.evaluate()
         self.save()
