@@ -18,8 +18,9 @@ OUT = ROOT / "docs" / "benchmarks.md"
 
 def _prov(d: dict) -> str:
     p = d.get("provenance", {})
-    return (f"commit `{p.get('commit', '?')}`, {p.get('cpu', '?')}, {p.get('cores', '?')} cores, "
+    text = (f"commit `{p.get('commit', '?')}`, {p.get('cpu', '?')}, {p.get('cores', '?')} cores, "
             f"{p.get('memory_gb', '?')} GB, Python {p.get('python', '?')}, {p.get('utc', '?')}")
+    return text + (f" ({p['note']})" if p.get("note") else "")
 
 
 def geometry(d: dict) -> list[str]:
@@ -72,6 +73,13 @@ def soak(d: dict) -> list[str]:
         sb = d["step_ms_without_field_builds"]
         lines.append(f"| the same without first-read brick builds | {sb['median']} / {sb['p99']} / {sb['p99.9']} / "
                      f"{sb['max']} ms |")
+    cases = d.get("sim_error_cases", [])
+    if cases:
+        fwd = sum(c["forward"] for c in cases)
+        lines.append(f"| of those, in forward-biased episodes | {fwd} of {len(cases)} |")
+    if "hard_stretches" in d:
+        lines.append(f"| hard stretches (>= 60 Newton iterations per step for >= 5 steps) | {d['hard_stretches']} "
+                     f"({d['hard_stretches_per_10k_episodes']} per 10,000 episodes) |")
     lines += [f"| Newton iterations per step median / p99 / max | {it['median']:.0f} / {it['p99']:.0f} / {it['max']} |",
               f"| geometry per arch median / max | {d['geometry_s_per_arch']['median']} / "
               f"{d['geometry_s_per_arch']['max']} s |"]
