@@ -287,18 +287,21 @@ _PAPER = dict(embed_dim=500, hidden=[900, 900, 900, 900], lr=3.2e-4, heatup_step
 _CPU = dict(embed_dim=128, hidden=[256, 256], lr=3e-4, sampling="windows", window=16, burn_in=8,
             heatup_steps=50_000, total_steps=2_000_000, eval_every=50_000, eval_episodes=100,
             num_workers=1, checkpoint_every=50_000)
-# The quick demonstration: type I arches from a small seed set (0, 1) at scale 1, targets in the
-# first branch (left subclavian), small networks, a learner that updates as often as it can afford
-# (1 per 2 steps), short evaluations; training stops after 12 minutes, so that the run with its
-# final evaluation ends within 15. (With all five target branches, 15 minutes on 2 cores do not
-# get beyond what pushing straight ahead reaches: about 5-10% after 80k steps.)
-_QUICK = dict(arch_types=["I"], seeds=[0, 1], width_scale=[1.0, 1.0], height_scale=[1.0, 1.0],
-              diameter_scale=1.0, target_branches=["lsa"], embedder="lstm", embed_dim=64, hidden=[128, 128], lr=1e-3,
+# The quick demonstration: type I arches at scale 1 from eight training seeds (0-7), targets in
+# the left subclavian or the left common carotid (pushing straight ahead reaches the first in
+# about 6 of 10 arches, the second in none: the carotid needs steering), evaluated on 20 arches
+# from seeds never trained on ([2^30, 2^31)); small networks, a learner that updates as often as
+# it can afford (1 per 2 steps), short evaluations; training stops after 12 minutes, so that the
+# run with its final evaluation ends within 15. (With all five target branches, 15 minutes on 2
+# cores do not get beyond what pushing straight ahead reaches.)
+_QUICK = dict(arch_types=["I"], seeds=[0, 1, 2, 3, 4, 5, 6, 7], eval_seed_range=[2**30, 2**31],
+              width_scale=[1.0, 1.0], height_scale=[1.0, 1.0], diameter_scale=1.0,
+              target_branches=["lsa", "lcca"], embedder="lstm", embed_dim=64, hidden=[128, 128], lr=1e-3,
               lr_end_factor=1.0, reward_scale=20.0, sampling="windows", window=16, burn_in=8, batch_size=32,
               replay_episodes=2000, steps_per_update=2.0, heatup_steps=3000, total_steps=400_000,
               max_minutes=12.0, eval_every=20_000, eval_episodes=20, eval_max_steps=150,
               eval_seed=1_000_000, num_workers=1, checkpoint_every=15_000, log_every_episodes=20,
-              geometry_cache_size=4)
+              geometry_cache_size=28)
 
 # The paper's experiment, full variation, sized for a 2-core machine: all six arch types, width
 # and height scale 0.7-1.3, diameter scale 0.75, targets in every supra-aortic branch, kinematic
