@@ -55,6 +55,9 @@ def main() -> None:
                         help="N (Simulation option, default 2); 0 = kinematic insertion, the environment's default")
     parser.add_argument("--no-wall-curvature", action="store_true",
                         help="tangent planes only (the wall expansion before the curvature term)")
+    parser.add_argument("--field", choices=("lazy", "eager"), default="lazy",
+                        help="distance field: bricks built on first read (the default; their builds fall in "
+                             "the timed steps) or all up front")
     args = parser.parse_args()
 
     arch = reference_tube() if args.scenario == "tube" else AorticArch.generate(args.arch, args.seed)
@@ -62,7 +65,7 @@ def main() -> None:
     sim = Simulation(WireSpec.jtip_paper(), arch.lumen_mesh(), arch.insertion_point, arch.insertion_direction,
                      substeps=args.substeps, newton_tolerance=args.newton_tolerance,
                      snap_damping_rate=args.snap_damping_rate, max_insertion_force=args.max_insertion_force,
-                     wall_curvature=not args.no_wall_curvature)
+                     wall_curvature=not args.no_wall_curvature, lazy_field=args.field == "lazy")
     setup = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     while sim.inserted_length < 150.0:  # insert 150 mm first
@@ -91,6 +94,7 @@ def main() -> None:
     total = totals.sum()
     figures = {
         "scenario": args.scenario,
+        "field": args.field,
         "cores": os.cpu_count(),
         "substeps": args.substeps,
         "snap_damping_rate": args.snap_damping_rate,

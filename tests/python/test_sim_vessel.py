@@ -361,3 +361,17 @@ def test_tree_exact_query_matches_fcl_outside_the_arch(arch, arch_sdf):
     assert bt.all() and bf.all() and (vt < 0).mean() > 0.95  # a few land inside a neighbouring branch
     np.testing.assert_allclose(vt, vf, rtol=0, atol=1e-15)
     np.testing.assert_allclose(gt, gf, rtol=0, atol=1e-12)
+
+
+def test_simulation_builds_the_field_it_is_asked_for(arch):
+    from endoarch.sim import Simulation, WireSpec
+
+    a = arch[0]
+    for lazy in (True, False):
+        sim = Simulation(WireSpec.jtip_paper(), VesselMesh.from_lumen_mesh(arch[1]), a.insertion_point,
+                         a.insertion_direction, lazy_field=lazy)
+        (field,) = sim.vessel._fields.values()  # the one field this simulation uses
+        assert field.lazy is lazy
+    with pytest.raises(TypeError, match="lazy must be a bool"):
+        Simulation(WireSpec.jtip_paper(), VesselMesh.from_lumen_mesh(arch[1]), a.insertion_point,
+                   a.insertion_direction, lazy_field="yes")

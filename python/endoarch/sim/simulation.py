@@ -74,6 +74,8 @@ class Simulation:
     retried with the drag raised to this rate, then 10x and 100x it, so the snap proceeds over
     several substeps instead of failing (``step()["damped_substeps"]`` counts them); 0 turns it
     off. The hold fallback (``hold_when_stuck``) comes after it.
+    ``lazy_field``: the vessel's distance field builds each brick on its first read (the same
+    values as the eager build that False asks for, which costs seconds up front).
     ``contact_stiffness`` (N/m) is the penalty of the augmented Lagrangian; the multiplier update
     carries the accuracy, so a softer value mostly makes Newton cheaper.
     ``wall_curvature``: each substep expands the wall to second order (with its curvature) for
@@ -85,7 +87,8 @@ class Simulation:
                  friction: float = 0.1, substeps: int = 2, max_translation_speed: float = 40.0,
                  max_rotation_speed: float = 3.14, exact_contact: bool = False,
                  tip_element_length: float = 1.5, shaft_element_length: float = 4.0,
-                 damping_rate: float = 5.0, sdf_spacing: float = 0.25, max_newton_iterations: int = 40,
+                 damping_rate: float = 5.0, sdf_spacing: float = 0.25, lazy_field: bool = True,
+                 max_newton_iterations: int = 40,
                  newton_tolerance: float = 1e-5, contact_stiffness: float = 1e4,
                  kinematic_twist: bool = False, max_insertion_force: float = 2.0,
                  hold_when_stuck: bool = True, snap_damping_rate: float = 1e4, wall_curvature: bool = True):
@@ -117,7 +120,7 @@ class Simulation:
             field = None
         else:
             self.vessel = vessel_mesh if isinstance(vessel_mesh, VesselMesh) else VesselMesh.from_lumen_mesh(vessel_mesh)
-            field = self.vessel.distance_field(spacing_mm=sdf_spacing)
+            field = self.vessel.distance_field(spacing_mm=sdf_spacing, lazy=lazy_field)
         self.wire_spec = wire_spec
         self.max_insertion_force = float(max_insertion_force)
         self._core = _core.Simulation(
