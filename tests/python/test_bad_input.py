@@ -601,26 +601,7 @@ def corrupt(kind, good: bytes) -> bytes:
     return np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes()  # garbage
 
 
-# (suffix, corruption) -> what VesselMesh.from_file does now (endoarch/sim/vessel.py is not wrapped).
-FROM_FILE_BUGS = {
-    (".vtk", "empty"): "meshio.read calls sys.exit(1): SystemExit", (".vtk", "truncated"): "SystemExit",
-    (".vtk", "garbage"): "UnicodeDecodeError from meshio", (".vtu", "empty"): "SystemExit",
-    (".vtu", "truncated"): "SystemExit", (".vtu", "garbage"): "SystemExit",
-    (".vtp", "empty"): "meshio ReadError with an empty message", (".vtp", "truncated"): "ReadError ''",
-    (".vtp", "garbage"): "ReadError ''", (".ply", "empty"): "trimesh 'Not a ply file!'",
-    (".ply", "truncated"): "trimesh 'PLY is unexpected length!'", (".ply", "garbage"): "'Not a ply file!'",
-    (".stl", "truncated"): "trimesh ModuleNotFoundError (charset_normalizer) or an unnamed decode error",
-    (".stl", "garbage"): "ModuleNotFoundError (charset_normalizer)",
-    (".obj", "truncated"): "numpy 'string or file could not be read to its end'",
-    (".obj", "garbage"): "ModuleNotFoundError (charset_normalizer)",
-}
-
-
-@pytest.mark.parametrize("suffix,kind", [
-    pytest.param(s, k, marks=pytest.mark.xfail(strict=True, raises=(BaseException,),
-                                               reason=f"vessel.py from_file: {FROM_FILE_BUGS[s, k]}"))
-    if (s, k) in FROM_FILE_BUGS else (s, k)
-    for s in FROM_FILE_SUFFIXES for k in ("empty", "truncated", "garbage")])
+@pytest.mark.parametrize("suffix,kind", [(s, k) for s in FROM_FILE_SUFFIXES for k in ("empty", "truncated", "garbage")])
 def test_from_file_of_an_unreadable_file_names_the_file_or_the_defect(files, box, suffix, kind):
     path = files / f"unreadable_{kind}{suffix}"
     path.write_bytes(corrupt(kind, good_bytes(files, box, suffix)))
@@ -629,8 +610,6 @@ def test_from_file_of_an_unreadable_file_names_the_file_or_the_defect(files, box
     assert str(path) in str(e.value) or str(e.value).startswith("vessel mesh"), e.value
 
 
-@pytest.mark.xfail(strict=True, raises=(BaseException,), reason="vessel.py from_file: an OBJ face index out of range "
-                   "is an IndexError from trimesh ('index 98 is out of bounds for axis 0 with size 3')")
 def test_from_file_obj_with_a_face_index_out_of_range(files):
     path = files / "bad_index.obj"
     path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 99\n")
@@ -638,9 +617,6 @@ def test_from_file_obj_with_a_face_index_out_of_range(files):
         VesselMesh.from_file(path)
 
 
-@pytest.mark.xfail(strict=True, raises=(BaseException,), reason="vtp.py / vessel.py: a Piece without Points is an "
-                   "AttributeError ('NoneType' object has no attribute 'attrib'); NumberOfPoints larger than the "
-                   "array a bare numpy reshape error")
 @pytest.mark.parametrize("text", [
     '<VTKFile type="PolyData"><PolyData><Piece NumberOfPoints="3"></Piece></PolyData></VTKFile>',
     '<VTKFile type="PolyData"><PolyData><Piece NumberOfPoints="5"><Points><DataArray type="Float64" '

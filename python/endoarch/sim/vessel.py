@@ -44,6 +44,28 @@ def _as_vertices_mm(vertices_mm) -> np.ndarray:
     return np.ascontiguousarray(v, dtype=np.float64)
 
 
+def _read_mesh_file(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and triangles of a mesh file (the file's own units), by trimesh, meshio or the
+    anatomy package's VTP reader."""
+    if suffix in (".stl", ".obj", ".ply"):
+        import trimesh
+        tm = trimesh.load(str(path), force="mesh", process=True)
+        return np.asarray(tm.vertices), np.asarray(tm.faces)
+    if suffix == ".vtp":
+        # VTK XML PolyData: meshio does not read it; the anatomy package's reader does.
+        from endoarch.anatomy.vtp import read_vtp
+        data = read_vtp(path)
+        polys = [np.asarray(p) for p in data.polys if len(p) >= 3]
+        tris = [[p[0], p[k], p[k + 1]] for p in polys for k in range(1, len(p) - 1)]
+        return np.asarray(data.points), np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    import meshio
+    m = meshio.read(str(path))
+    tri = [c.data for c in m.cells if c.type == "triangle"]
+    if not tri:
+        raise ValueError(f"{path}: no triangle cells")
+    return np.asarray(m.points)[:, :3], np.concatenate(tri)
+
+
 class VesselMesh:
     """A validated lumen mesh; build with :meth:`from_mm`, :meth:`from_lumen_mesh` or
     :meth:`from_file` (all in millimetres), or wrap an existing ``_core.VesselMesh``."""
@@ -84,24 +106,13 @@ class VesselMesh:
             raise FileNotFoundError(path)
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be positive and finite, got {scale}")
-        if suffix in (".stl", ".obj", ".ply"):
-            import trimesh
-            tm = trimesh.load(str(path), force="mesh", process=True)
-            vertices, faces = np.asarray(tm.vertices), np.asarray(tm.faces)
-        elif suffix == ".vtp":
-            # VTK XML PolyData: meshio does not read it; the anatomy package's reader does.
-            from endoarch.anatomy.vtp import read_vtp
-            data = read_vtp(path)
-            polys = [np.asarray(p) for p in data.polys if len(p) >= 3]
-            tris = [[p[0], p[k], p[k + 1]] for p in polys for k in range(1, len(p) - 1)]
-            vertices, faces = np.asarray(data.points), np.asarray(tris, dtype=np.int64).reshape(-1, 3)
-        else:
-            import meshio
-            m = meshio.read(str(path))
-            tri = [c.data for c in m.cells if c.type == "triangle"]
-            if not tri:
-                raise ValueError(f"{path}: no triangle cells")
-            vertices, faces = np.asarray(m.points)[:, :3], np.concatenate(tri)
+        try:
+            vertices, faces = _read_mesh_file(path, suffix)
+        except (Exception, SystemExit) as e:  # noqa: BLE001 -- meshio even calls sys.exit on bad files
+            if isinstance(e, ValueError) and str(path) in str(e):
+                raise
+            detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise ValueError(f"{path}: not a readable {suffix} mesh ({type(e).__name__}: {detail[:200]})") from None
         return cls.from_mm(np.asarray(vertices, dtype=np.float64) * float(scale), faces)
 
     # ------------------------------------------------------------------ properties
