@@ -58,9 +58,9 @@ def open_vessel_ends(arch) -> dict[str, tuple[np.ndarray, float]]:
 class _GeometryCache:
     """Process-wide LRU of (arch, VesselMesh) per exact geometry key.
 
-    Shared by every env in a process (e.g. the members of a SyncVectorEnv), because building a
-    VesselMesh's distance field takes seconds while everything else about an episode takes
-    milliseconds. The key is exact (generate parameters or the arch's content hash), not the
+    Shared by every env in a process (e.g. the members of a SyncVectorEnv), because a new
+    geometry costs more than an episode on it (meshing, then the distance field's bricks as the
+    wire first reaches them), while a cached one is ready with the bricks it has built. The key is exact (generate parameters or the arch's content hash), not the
     rounded ``geometry_id``, so two scale draws that agree to 4 digits never share a mesh.
     """
 
@@ -75,7 +75,7 @@ class _GeometryCache:
             if hit is not None:
                 self._items.move_to_end(key)
                 return hit
-        value = build()  # outside the lock: a build takes seconds
+        value = build()  # outside the lock: meshing takes a fraction of a second
         with self._lock:
             self._items[key] = value
             self._items.move_to_end(key)
@@ -91,7 +91,7 @@ class _GeometryCache:
         return len(self._items)
 
 
-#: 8 geometries: a distance field at the default 0.25 mm spacing is about 70 MB (type I arch).
+#: 8 geometries: one holds about 60 MB (mesh, triangle tree, the field bricks its episodes read).
 GEOMETRY_CACHE = _GeometryCache(maxsize=8)
 
 
@@ -199,7 +199,7 @@ class AorticArchNav(gym.Env):
     **Vector envs**: works with ``gymnasium.vector.SyncVectorEnv`` and ``AsyncVectorEnv`` in their
     default autoreset mode ``NEXT_STEP`` (the step after an episode ends returns the first
     observation of the next episode); both are tested. Each worker process keeps its own geometry
-    cache (``set_geometry_cache_size``; one distance field is ~70-90 MB).
+    cache (``set_geometry_cache_size``; one geometry holds about 60 MB).
 
     **Action** ``Box(-1, 1, (2,), float32)``: (translation, rotation) speed commands, scaled by
     ``max_translation_speed`` (mm/s, default 40) and ``max_rotation_speed`` (rad/s, default
@@ -281,7 +281,8 @@ class AorticArchNav(gym.Env):
 
     Meshes are cached on disk under ``cache_dir`` (default: the anatomy package's cache) and
     the simulator's vessel (distance field) per geometry in a process-wide LRU, so episodes
-    on a geometry already seen start in milliseconds; a new one costs a few seconds.
+    on a geometry already seen start in milliseconds; a new one costs about 0.7 s before its
+    first step and its field's bricks as the wire reaches them (``bench/geometry_timing.py``).
 
     Everything random is drawn from ``self.np_random``: the same ``reset(seed=...)`` and
     actions give the same trajectory. The env pickles (before or after reset; the compiled

@@ -47,7 +47,7 @@ class TrainConfig:
     max_episode_steps: int = 150
     """Training episode length in control steps (paper: 150 = 20 s at 7.5 Hz)."""
     geometry_cache_size: int = 8
-    """Geometries (mesh + distance field, ~80 MB each) each process keeps in memory."""
+    """Geometries (mesh + distance field, about 60 MB each) each process keeps in memory."""
 
     # ---------------------------------------------------------------- networks
     embedder: str = "lstm"
