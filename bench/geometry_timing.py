@@ -101,10 +101,10 @@ def main():
                    bricks_built_s=st["lazy_build_seconds"], field_mb=st["memory_bytes"] / 2**20)
         if args.compare_eager:
             t7 = clock()
-            eager = vessel.distance_field(lazy=False)
+            # a second wrapper of the same mesh: its eager field is dropped with it, not cached
+            eager = VesselMesh(vessel.core).distance_field(lazy=False)
             row["eager_field_s"] = clock() - t7
             row["eager_field_mb"] = eager.stats["memory_bytes"] / 2**20
-            del vessel._fields[next(k for k in vessel._fields if not k[3])]  # not kept in the cache
             del eager
         cache[i] = (vessel, sim)
         while len(cache) > args.cache:

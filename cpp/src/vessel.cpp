@@ -265,6 +265,7 @@ bool VesselMesh::orientation_flipped() const { return impl_->flipped; }
 double VesselMesh::volume() const { return impl_->volume; }
 double VesselMesh::area() const { return impl_->area; }
 const Eigen::AlignedBox3d& VesselMesh::bounds() const { return impl_->bounds; }
+const std::vector<std::array<Vector3d, 3>>& VesselMesh::triangles() const { return impl_->tri; }
 const Vector3d& VesselMesh::face_normal(int f) const {
   return impl_->normals.at(static_cast<std::size_t>(f))[static_cast<int>(TriangleFeature::kFace)];
 }
@@ -880,7 +881,7 @@ std::int64_t resolve_signs(float* out, const Vector3d& corner, double h, const T
 
 }  // namespace
 
-// The field's triangles and their tree (exact queries, and the bricks a lazy field builds later)
+// The tree over the mesh's triangles (exact queries, and the bricks a lazy field builds later)
 // and, for a lazy field, a value slot per band brick, filled on first read. Slots are one
 // uninitialised allocation, so only the pages of built bricks become resident.
 // Builds are serialised by a mutex; a reader sees a slot only after its flag is set (release /
@@ -888,8 +889,7 @@ std::int64_t resolve_signs(float* out, const Vector3d& corner, double h, const T
 // computed whole (all 9^3 nodes) with a fresh hint, so its values do not depend on the order in
 // which bricks are first read.
 struct VesselSdf::Store {
-  Store(std::vector<std::array<Vector3d, 3>>&& triangles, const VesselMesh& m)
-      : tri(std::move(triangles)), tree(tri), mesh(m) {}
+  explicit Store(const VesselMesh& m) : tree(m.triangles()), mesh(m) {}
 
   // The band bricks' grid positions, by id; reserves their (untouched) value slots.
   void allocate(std::vector<Eigen::Vector3i>&& pos) {
@@ -916,8 +916,7 @@ struct VesselSdf::Store {
     built[static_cast<std::size_t>(id)].store(1, std::memory_order_release);
   }
 
-  const std::vector<std::array<Vector3d, 3>> tri;  // before `tree`, which refers to it
-  const TriangleTree tree;
+  const TriangleTree tree;  // refers to the mesh's triangles (the field keeps its mesh alive)
   const VesselMesh& mesh;
   std::vector<Eigen::Vector3i> alloc_pos;
   std::unique_ptr<float[]> values;
@@ -961,7 +960,6 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
   band_outside_ = options.band_outside;
   const double band_max = std::max(band_, band_outside_);
 
-  const VesselMeshData& data = mesh_->data();
   const Eigen::AlignedBox3d& bounds = mesh_->bounds();
   const double brick_len = kBrick * h_;
   const double pad = band_max + 2.0 * h_;
@@ -983,9 +981,7 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
   // 1. Mark bricks that may hold a point of the band: brick centre within max band + half brick
   //    diagonal of some triangle (exact point-triangle test per candidate; the side is unknown
   //    here, so the wider band is used; bricks that turn out all-clamped are released in 5).
-  std::vector<std::array<Vector3d, 3>> tri(static_cast<std::size_t>(data.faces.rows()));
-  for (Eigen::Index f = 0; f < data.faces.rows(); ++f)
-    for (int k = 0; k < 3; ++k) tri[static_cast<std::size_t>(f)][k] = data.vertices.row(data.faces(f, k)).transpose();
+  const std::vector<std::array<Vector3d, 3>>& tri = mesh_->triangles();
   std::vector<std::uint8_t> marked(nbricks, 0);
   const double reach = band_max + 0.5 * std::sqrt(3.0) * brick_len;
   for (const auto& t : tri) {
@@ -1010,8 +1006,8 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
   // 2. Index grid: allocated bricks get ids; free bricks get the sign of their 6-connected region
   //    (a region of free bricks cannot cross the wall, since a brick holding a wall point is
   //    marked), found by one exact query per region.
-  // The store keeps the triangles and their tree: for exact queries and the lazy bricks.
-  store_ = std::make_unique<Store>(std::move(tri), *mesh_);
+  // The store keeps the triangles' tree: for exact queries and the lazy bricks.
+  store_ = std::make_unique<Store>(*mesh_);
   lazy_ = options.lazy;
   const TriangleTree& tree = store_->tree;
   brick_index_.assign(nbricks, 0);

@@ -16,6 +16,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <vector>
@@ -93,6 +94,8 @@ class VesselMesh {
   double area() const;    // wall area [m^2]
   const Eigen::AlignedBox3d& bounds() const;
   const Eigen::Vector3d& face_normal(int f) const;  // outward unit normal
+  // Corners of every (oriented) face, in face order: what the distance field's own tree indexes.
+  const std::vector<std::array<Eigen::Vector3d, 3>>& triangles() const;
 
   // Outward angle-weighted pseudo-normal of a triangle feature (unit).
   const Eigen::Vector3d& pseudo_normal(int face, TriangleFeature feature) const;
