@@ -9,7 +9,7 @@ import pytest
 
 from endoarch.control import LookaheadExpert, Manoeuvre, default_manoeuvres, run_expert_episode
 from endoarch.envs import AorticArchNav
-from endoarch.envs.evalset import make_evalset
+from endoarch.control.evalset import make_evalset
 from endoarch.anatomy import GeometryDistribution
 
 # Type I arches at scale 1, one episode per arch seed (env seed = arch seed draws the target

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from endoarch.anatomy import AorticArch, GeometryDistribution
+from endoarch.control.evalset import make_evalset
 from endoarch.envs import AorticArchNav
-from endoarch.envs.evalset import EvalEntry, EvalSet, as_evalset, make_evalset
+from endoarch.envs.evalset import EvalEntry, EvalSet, as_evalset
 
 TYPE_I = dict(arch_types=["I"], seeds=[1], width_scale=1.0, height_scale=1.0)
 

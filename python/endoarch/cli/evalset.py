@@ -68,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from endoarch.anatomy import GeometryDistribution
-    from endoarch.envs.evalset import make_evalset
+    from endoarch.control.evalset import make_evalset
 
     d = GeometryDistribution.paper().to_dict()
     for key, value in (("arch_types", args.arch_types), ("seeds", args.seeds),

@@ -1,25 +1,23 @@
 """Evaluation sets: fixed, reachable (geometry, target) combinations, one per episode.
 
 The paper evaluates its policies on 1000 fixed episodes whose geometry/target combinations were
-preselected as reachable (76.3 % of random draws could be navigated manually within 19 s).
-:func:`make_evalset` reproduces that selection with the scripted expert
-(:class:`endoarch.control.ExpertController`) in place of the human operator: it draws
-combinations from a :class:`~endoarch.anatomy.GeometryDistribution` with a seeded numpy
-Generator and keeps those the expert reaches within ``max_steps`` control steps (143 steps =
-19 s at 7.5 Hz). An :class:`EvalSet` is plain data (JSON); ``AorticArchNav(evalset=...)``
-replays it deterministically, one entry per reset.
+preselected as reachable (76.3 % of random draws could be navigated manually within 19 s). An
+:class:`EvalSet` is that list as plain data (JSON); ``AorticArchNav(evalset=...)`` replays it
+deterministically, one entry per reset. Making one needs the controllers that drive the env, so
+it lives above the environments: :func:`endoarch.control.evalset.make_evalset` (the
+``endoarch-evalset`` command) keeps the draws that the scripted expert reaches within 143
+control steps (19 s at 7.5 Hz).
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import os
 from typing import Any, Iterator, NamedTuple, Sequence
 
 import numpy as np
 
-from endoarch.anatomy import AorticArch, GeometryDistribution
+from endoarch.anatomy import AorticArch
 
 FORMAT = "endoarch-evalset"
 VERSION = 1
@@ -170,170 +168,3 @@ def as_evalset(value) -> EvalSet:
             raise ValueError(f"evalset {path!r} holds no entries")
         return es
     raise ValueError(f"evalset must be None, an EvalSet or the path of its JSON file, got {value!r}")
-
-
-# --------------------------------------------------------------------------- making one
-
-def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int = 1000, seed: int = 0,
-                 max_steps: int = 143, progress: bool = True, *, env_kwargs: dict | None = None,
-                 max_draws: int | None = None, target_branches: Sequence[str] | None = None,
-                 controller_factory=None, expert: str = "lookahead", expert_kwargs: dict | None = None,
-                 workers: int = 1, cache_dir=None) -> EvalSet:
-    """Draw geometry/target combinations and keep the ones the expert reaches.
-
-    ``distribution``: a GeometryDistribution (or its dict; None = ``GeometryDistribution.paper()``).
-    Combinations are drawn with ``numpy.random.default_rng(seed)`` (geometry parameters, then a
-    target uniformly over the arch's target candidates, optionally restricted to
-    ``target_branches``) until ``n`` are kept or ``max_draws`` (default ``20 * n``) were tried;
-    a combination is kept when the expert reaches it within ``max_steps`` control steps in
-    ``AorticArchNav(mode="eval", max_episode_steps=max_steps, **env_kwargs)``. The metadata
-    records the distribution, seed, max_steps, the numbers drawn and kept and ``fraction_kept``
-    (the paper kept 76.3 % of random combinations).
-
-    The selector: ``expert="lookahead"`` (default) is :class:`endoarch.control.LookaheadExpert`,
-    the scripted expert that tries short manoeuvres on the simulation where it gets stuck (the
-    reachability oracle: about 30 s per combination on one core), ``"scripted"`` the plain
-    :class:`endoarch.control.ExpertController` (a few seconds); ``expert_kwargs`` go to its
-    constructor; both are recorded in the metadata. ``controller_factory``: instead, any
-    ``() -> controller`` with ``reset(env)`` and ``act(env)``.
-
-    ``workers``: processes that run the episodes (the draws stay the seeded generator's and are
-    kept in draw order, so the set does not depend on ``workers``; the default experts only).
-    ``progress``: a tqdm bar (on stderr).
-    """
-    from endoarch.envs.aortic_arch_nav import AorticArchNav
-    if distribution is None:
-        distribution = GeometryDistribution.paper()
-    elif isinstance(distribution, dict):
-        distribution = GeometryDistribution.from_dict(distribution)
-    elif not isinstance(distribution, GeometryDistribution):
-        raise ValueError(f"distribution must be a GeometryDistribution or its dict, got {distribution!r}")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n must be an integer >= 1, got {n!r}")
-    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
-        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-    max_draws = 20 * int(n) if max_draws is None else int(max_draws)
-    from endoarch.control import run_expert_episode
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    if controller_factory is None:
-        if expert not in EXPERTS:
-            raise ValueError(f"expert must be one of {sorted(EXPERTS)}, got {expert!r}")
-        expert_kwargs = dict(expert_kwargs or {})
-        _expert_class(expert)(**expert_kwargs)  # bad keywords fail here, before any drawing
-        controller_factory = functools.partial(_make_expert, expert, expert_kwargs)
-        selector = EXPERTS[expert]
-    elif expert_kwargs or workers > 1:
-        raise ValueError("expert_kwargs and workers go with the default experts: not with controller_factory")
-    else:
-        selector = getattr(controller_factory, "__qualname__", repr(controller_factory))
-    kw = dict(env_kwargs or {})
-    kw.setdefault("mode", "eval")
-    kw["max_episode_steps"] = int(max_steps)
-    if cache_dir is not None:
-        kw["cache_dir"] = cache_dir
-    env = AorticArchNav(distribution, **kw)  # also checks env_kwargs before any drawing
-    rng = np.random.default_rng(seed)
-    branches = None if target_branches is None else tuple(target_branches)
-
-    def draws():
-        """The seeded draws: (geometry parameters, target branch, target point) or None for an
-        arch without target candidates (counted as drawn)."""
-        while True:
-            params = distribution.sample_params(rng)
-            arch = AorticArch.generate(**params)
-            cands = arch.target_candidates
-            if branches is not None:
-                cands = {k: v for k, v in cands.items() if k in branches}
-            if not cands:
-                yield None
-                continue
-            sizes = np.array([len(p) for p in cands.values()])
-            k = int(rng.integers(sizes.sum()))
-            i = int(np.searchsorted(np.cumsum(sizes), k, side="right"))
-            name = list(cands)[i]
-            yield params, name, cands[name][k - int(sizes[:i].sum())].copy()
-
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=int(n), desc="evalset", unit="kept")
-    kept = EvalSet()
-    drawn = 0
-    steps_kept = []
-    pool = None
-    if workers > 1:
-        import multiprocessing
-        pool = multiprocessing.get_context("spawn").Pool(
-            int(workers), initializer=_worker_init, initargs=(distribution.to_dict(), kw, expert, expert_kwargs))
-    source = draws()
-    try:
-        while len(kept) < n and drawn < max_draws:
-            # a batch of draws (one per worker, or one), run, then kept in draw order
-            batch = [next(source) for _ in range(min(int(workers), max_draws - drawn))]
-            jobs = [d for d in batch if d is not None]
-            if pool is not None:
-                results = pool.map(_worker_episode, [(p, b, list(map(float, t))) for p, b, t in jobs])
-            else:
-                results = [run_expert_episode(env, options={"geometry": p, "target": (b, t)},
-                                              controller=controller_factory()) for p, b, t in jobs]
-            results = iter(results)
-            for d in batch:
-                if len(kept) >= n:
-                    break
-                drawn += 1
-                if d is None:
-                    continue
-                info = next(results)
-                if info["success"]:
-                    kept.append(*d)
-                    steps_kept.append(int(info["steps"]))
-                    if bar is not None:
-                        bar.update(1)
-            if bar is not None:
-                bar.set_postfix(kept=f"{len(kept)}/{drawn}", fraction=f"{len(kept) / drawn:.3f}")
-    finally:
-        if pool is not None:
-            pool.terminate()
-        if bar is not None:
-            bar.close()
-        env.close()
-    kept.metadata = {"distribution": distribution.to_dict(), "seed": int(seed), "max_steps": int(max_steps),
-                     "target_branches": None if branches is None else list(branches),
-                     "env_kwargs": _plain({k: v for k, v in kw.items() if k != "cache_dir"}),
-                     "drawn": drawn, "kept": len(kept),
-                     "fraction_kept": len(kept) / drawn if drawn else 0.0,
-                     "mean_steps_kept": float(np.mean(steps_kept)) if steps_kept else None,
-                     "selector": selector,
-                     "expert_kwargs": _plain(expert_kwargs) if expert_kwargs is not None else None}
-    return kept
-
-
-# the default selectors (make_evalset's ``expert``)
-EXPERTS = {"lookahead": "endoarch.control.LookaheadExpert", "scripted": "endoarch.control.ExpertController"}
-
-
-def _expert_class(name: str):
-    from endoarch import control
-    return getattr(control, EXPERTS[name].rsplit(".", 1)[1])
-
-
-def _make_expert(name: str, kwargs: dict):
-    return _expert_class(name)(**kwargs)
-
-
-_WORKER: dict = {}
-
-
-def _worker_init(distribution: dict, env_kwargs: dict, expert: str, expert_kwargs: dict) -> None:
-    from endoarch.envs.aortic_arch_nav import AorticArchNav
-    _WORKER["env"] = AorticArchNav(GeometryDistribution.from_dict(distribution), **env_kwargs)
-    _WORKER["expert"] = (expert, expert_kwargs)
-
-
-def _worker_episode(job) -> dict:
-    from endoarch.control import run_expert_episode
-    params, branch, point = job
-    info = run_expert_episode(_WORKER["env"], options={"geometry": params, "target": (branch, np.asarray(point))},
-                              controller=_make_expert(*_WORKER["expert"]))
-    return {"success": bool(info["success"]), "steps": int(info["steps"])}
