@@ -157,7 +157,7 @@ class _Timed:
         setattr(self.owner, self.name, self.original)
 
 
-def split_pass(actions: np.ndarray, seed: int) -> dict:
+def split_pass(actions: np.ndarray, seed: int) -> tuple[dict, float]:
     """ms per step of each part of env.step (instrumented, so not part of the ratio), and of an
     rgb_array frame rendered after each step (outside the step)."""
     env = make_env(render_mode="rgb_array")
@@ -165,7 +165,8 @@ def split_pass(actions: np.ndarray, seed: int) -> dict:
     totals: dict = {}
     parts = [(Simulation, "step", "simulation"), (nav, "tracking_points", "tracking_points"),
              (AorticArch, "path_length", "path_length (reward)"), (Simulation, "contacts", "contact_force_sum"),
-             (Simulation, "wire_positions", "wire_positions"), (Simulation, "tip_position", "tip_position"), (AorticArchNav, "reached", "success_check"),
+             (Simulation, "wire_positions", "wire_positions"), (Simulation, "tip_position", "tip_position"),
+             (AorticArchNav, "reached", "success_check"),
              (AorticArchNav, "_vessel_end", "vessel_end_check"), (nav, "_action_array", "action_check"),
              (AorticArchNav, "_observation", "observation"), (AorticArchNav, "_info", "info")]
     parts = [p for p in parts if (p[1] in p[0].__dict__ if isinstance(p[0], type) else hasattr(p[0], p[1]))]

@@ -89,7 +89,91 @@ def soak(d: dict) -> list[str]:
     return lines
 
 
-SECTIONS = {"geometry_timing": geometry, "soak": soak}
+def _load(d: dict) -> str:
+    la = d.get("load_average_at_start")
+    return f"; load average at the start {la[0]} / {la[1]} / {la[2]} (1 / 5 / 15 min)" if la else ""
+
+
+def _step_rows(d: dict) -> list[str]:
+    return [f"| ms per control step median / p90 / p95 / max | {d['median_ms_per_step']} / {d['p90_ms_per_step']} / "
+            f"{d['p95_ms_per_step']} / {d['max_ms_per_step']} |",
+            f"| control steps per second / real-time factor | {d['steps_per_second']} / {d['real_time_factor']} |",
+            f"| Newton iterations / factorisations per step | {d['newton_iterations_per_step']} / "
+            f"{d['factorisations_per_step']} |",
+            f"| time split: assembly / factor / solve / contact detection / rest | {d['split_assembly']:.0%} / "
+            f"{d['split_factor']:.0%} / {d['split_solve']:.0%} / {d['split_contact_detection']:.0%} / "
+            f"{d['split_rest']:.0%} |",
+            f"| positions sha256 over {d['hashed_steps']} steps | `{d['positions_sha256']}` |"]
+
+
+def step_arch(d: dict) -> list[str]:
+    lines = [
+        "## Control step in an arch (`bench/step_timing.py`)", "",
+        f"The J-tip wire in a type {d['arch']} arch (seed {d['seed']}), {d['substeps']} substeps, contact and "
+        f"friction on, {d['field']} distance field: 150 mm inserted, then {d['timed_steps']} timed control steps "
+        f"of forward-biased random commands, single thread. {_prov(d)}{_load(d)}.", "",
+        "| figure | value |", "|---|---|",
+    ] + _step_rows(d)
+    if d.get("failed_steps"):
+        lines.append(f"| failed steps (reset and went on) | {d['failed_steps']} |")
+    return lines + ["", "The hash is of the wire's node positions after every step the bench ran: a change that "
+                        "should leave behaviour alone must leave it unchanged."]
+
+
+def step_tube(d: dict) -> list[str]:
+    w, f = d["window_timed_mm"], d["first_insertion_with_field_builds"]
+    lines = [
+        "## Control step in the reference simulator's tube (`bench/step_timing.py --scenario tube`)", "",
+        f"The reference's speed set-up: a rigid tube of 10 mm lumen radius (160 mm straight, a 90-degree bend of "
+        f"50 mm centerline radius, 200 mm straight), the wire pushed in from the mouth at "
+        f"{d['insertion_speed_mm_per_s']:g} mm/s without rotation, {d['substeps']} substeps, contact and friction on. "
+        f"Timed over the reference's window, {w[0]} to {w[1]} mm inserted ({d['timed_steps'] // d['repeats']} steps "
+        f"per insertion), pooled over {d['repeats']} fresh insertions after a first one that built the "
+        f"{f['field']} field's bricks. {_prov(d)}{_load(d)}.", "",
+        "| figure | value |", "|---|---|",
+    ] + _step_rows(d) + [
+        f"| median per insertion | {' / '.join(str(x) for x in d['median_ms_per_step_per_repeat'])} ms |",
+        f"| first insertion, with the field's brick builds: median / max | {f['median_ms_per_step']} / "
+        f"{f['max_ms_per_step']} ms |",
+        f"| all insertions bit for bit alike | {'yes' if d['insertions_identical'] else 'no'} |",
+        "", "The reference simulator (SOFA + BeamAdapter, 22 substeps of 6 ms) took 95-114 ms per control step in this "
+            "tube with 22 + 40 beams and 177-227 ms with 22 + 218 beams, on one core of a machine of this kind.",
+    ]
+    return lines
+
+
+def env(d: dict) -> list[str]:
+    lines = [
+        "## Environment against the bare simulation (`bench/env_timing.py`)", "",
+        f"{d['steps']} control steps of forward-biased random commands in eval episodes on one type I arch "
+        f"({d['episodes']} episodes; endings {', '.join(f'{k} {v}' for k, v in sorted(d['episode_endings'].items()))}"
+        f"; mean inserted length {d['inserted_mm']['mean']} mm). The bare simulation replays the env's episode "
+        f"boundaries and start rotations on the env's own Simulation, and every pass gave the same positions hash, "
+        f"so both sides did the same simulation work; {d['repeats']} passes per side, alternating, medians. "
+        f"{_prov(d)}{_load(d)}.", "",
+        "| figure | env | bare simulation |", "|---|---|---|",
+        f"| control steps per second | {d['env_steps_per_second']} | {d['sim_steps_per_second']} |",
+        f"| ms per step | {d['env_ms_per_step']:.3f} | {d['sim_ms_per_step']:.3f} |",
+    ]
+    if "env_ms_per_reset" in d:
+        lines.append(f"| ms per reset (median) | {d['env_ms_per_reset']:.3f} | {d['sim_ms_per_reset']:.3f} |")
+    per = ", ".join(f"{x:+.0%}" for x in d["overhead_fraction_per_repeat"])
+    lines += ["", f"The environment adds {d['overhead_ms_per_step']:.3f} ms per step, {d['overhead_fraction']:+.0%} "
+                  f"of the bare step (per pass {per}; median of the per-step differences "
+                  f"{d['overhead_ms_per_step_paired_median']:.3f} ms). Target: at most +20%."]
+    if "split_ms_per_step" in d:
+        s = d["split_ms_per_step"]
+        lines += ["", "Where an env step goes (an instrumented pass, ms per step; not the figures above):", "",
+                  "| part | ms per step |", "|---|---|"]
+        lines += [f"| {k.replace('_', ' ')} | {v:.3f} |" for k, v in s.items() if k != "env_step_total"]
+        lines += [f"| **env step** | {s['env_step_total']:.3f} |", "",
+                  f"Rendering is off in these steps (render_mode None, as in training); an rgb_array frame costs "
+                  f"{d['render_rgb_array_ms_per_frame']} ms (median)."]
+    return lines
+
+
+SECTIONS = {"step_timing": step_arch, "step_timing_tube": step_tube, "env_timing": env,
+            "geometry_timing": geometry, "soak": soak}
 
 
 def main():
