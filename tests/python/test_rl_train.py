@@ -3,6 +3,7 @@ and the command-line tools."""
 
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
@@ -88,6 +89,10 @@ def test_full_variation_presets_train_and_evaluate_on_held_out_arches(tmp_path, 
     for f in ("config.json", "episodes.csv", "eval.csv", "last.pt", "best.pt", "summary.json", "curves.png"):
         assert (run / f).exists(), f
     assert s["env_steps"] >= 160 and len(_rows(run / "eval.csv")) >= 2
+    # the summary says which code and machine made it (this test runs from a git checkout)
+    from endoarch.provenance import git_commit
+    assert s["commit"] == s["provenance"]["commit"] == (git_commit() or "unknown")
+    assert s["provenance"]["cores"] == os.cpu_count()
     trained = {r["geometry_id"] for r in _rows(run / "episodes.csv")}
     seeds = {int(g.split("-s")[1].split("-")[0]) for g in trained}
     assert seeds and max(seeds) < 2**30

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..provenance import provenance
 from .collect import InlineSource, ProcessSource
 from .config import TrainConfig
 from .evaluation import BackgroundEvaluator, evaluate
@@ -421,7 +422,8 @@ class Trainer:
         if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
             self.evaluate()
         self.save()
-        summary = {"run_dir": str(self.run_dir), "stop_reason": stop_reason, "env_steps": self.env_steps,
+        prov = provenance()
+        summary = {"run_dir": str(self.run_dir), "commit": prov["commit"], "provenance": prov, "stop_reason": stop_reason, "env_steps": self.env_steps,
                    "episodes": self.episodes, "updates": self.sac.updates, "wall_s": round(self.wall(), 1),
                    "sim_error_episodes": self.sim_errors, "best_eval_success": self.best_success,
                    "final_eval": {k: v for k, v in self.evals[-1].items()}}
