@@ -162,8 +162,8 @@ ENDOARCH_INLINE Col6 matvec(const double* m, const double* x, int stride = 1) {
 
 // The twisted factorisation (see btd_solver.hpp): top_schur is a step of the chain from the top,
 // bottom_schur one from the bottom; the Schur complements are symmetric and only their upper
-// triangles are formed (all that spd_inverse6 reads). Measured against the one-chain
-// factorisation (240 blocks): substitutions about 30% faster, the factorisation 10-20%.
+// triangles are formed (all that spd_inverse6 reads). Two chains that overlap make both the
+// factorisation and the substitutions faster than one chain (bench/rod_timing.py times both).
 // schur = a - l w, upper triangle only (columns 0-1: rows 0-1, 2-3: rows 0-3, 4-5: all)
 ENDOARCH_INLINE void schur_upper(const double* a, const double* l, const double* w, double* schur) {
   for (int j = 0; j < 2; ++j) {

@@ -1028,9 +1028,9 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     // Two plain Newton steps in a row (full, unshifted, the potential unchanged) in the quadratic
     // regime (below 1e-3 and at least halving): the next would be about C s^2 with
     // C = s / s_prev^2. Below the tolerance, this iterate is as converged as the next would be
-    // by the test above, and that iteration is saved (measured over 8 arches in
-    // bench/step_timing.py's scenario: 18.9 -> 17.0 iterations per control step; the tip paths
-    // against 22 substeps as accurate as before, 0.27-0.34 mm at most, 0.09 mm mean).
+    // by the test above, and that iteration is saved (bench/step_timing.py counts the iterations
+    // per control step). The tip paths keep their accuracy against 22 substeps: 0.27-0.34 mm at
+    // most, 0.09 mm mean over 8 arches (tests/python/test_sim_simulation.py checks one).
     const bool plain = alpha == 1.0 && report.regularisations == regularisations;
     if (plain && newton_step > 0.0 && step_norm < 1e-3 && step_norm < 0.5 * newton_step &&
         step_norm * step_norm * step_norm < options.step_tolerance * newton_step * newton_step)
@@ -1105,9 +1105,9 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   // (set_predictor_slide): every free node slides by it along its axis and turns with the wire's
   // current curvature there, as a frame carried along the wire's shape. Turning the frames keeps
   // them consistent with the slid positions; without it a slide along the J-tip's arc sheared
-  // its elements by hundreds of newtons. Measured over 8 arches in bench/step_timing.py's
-  // scenario: 21.8 -> 18.9 Newton iterations and 37.6 -> 30.2 factorisations per control step,
-  // with the released base nodes' velocities (Simulation::place_outside_nodes).
+  // its elements by hundreds of newtons. With the released base nodes' velocities
+  // (Simulation::place_outside_nodes) it saves Newton iterations and factorisations per control
+  // step over a predictor without the slide (bench/step_timing.py counts both).
   const double ds = dt * slide;
   Vec3 kappa_left = Vec3::Zero();  // body curvature of element i-1 (the rotation axis is the same in both node frames)
   for (int i = first_; i < n; ++i) {
@@ -1136,10 +1136,10 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   report.status = newton(dt, 1.0, options, report);
   // Points that were far from any wall when the step began but reached one during it were not
   // linearised, and points that slid along a curved wall may be through it: re-linearise those
-  // (only those: the others' planes stay, so the solve restarts converged for them; measured
-  // 15.6 -> 13.3 Newton iterations per substep in bench/step_timing.py) and solve again (a few
-  // rounds; a point that left the distance field's reach makes the step fail, and the caller
-  // retries a shorter one).
+  // (only those: the others' planes stay, so the solve restarts converged for them and takes
+  // fewer Newton iterations than after re-linearising all; bench/step_timing.py) and solve
+  // again (a few rounds; a point that left the distance field's reach makes the step fail, and
+  // the caller retries a shorter one).
   // sampled: the last pass found nothing to re-linearise, so its wall samples are those of the
   // final positions, and the checks below reuse them.
   // The multipliers may rise within the step (raise_pressed_multipliers): kept to be put back if
@@ -1152,8 +1152,8 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     if (timed(report.seconds_wall, [&] { return relinearise_missed(5e-5, escaped); }) == 0) {
       sampled = true;
       // Pressed in by the penalty beyond the final check's tolerance: raise their multipliers and
-      // solve again (measured: 124 of 1444 substep solves in bench/step_timing.py failed so, each
-      // bisected).
+      // solve again, a few iterations from the converged state, instead of failing the substep
+      // and bisecting it (two more full solves); StepStats::multiplier_updates counts them.
       if (round + 1 < kRelinearisations && raise_pressed_multipliers(1e-4) > 0) {
         ++report.multiplier_updates;
         sampled = false;

@@ -165,8 +165,8 @@ TEST(Simulation, FollowedContactsUpdateTheAssemblyAsAReassemblyWould) {
   // A J-tip pushed at full speed (2.67 mm per substep) and twisted along a curved tube with
   // friction: contact points slide past the follow distance within substeps. Replacing only their
   // terms in the assembly (the default) gives the solves a full re-assembly gives, to round-off:
-  // the same Newton iterations and wire shapes within 1e-8 wire radii (measured 2e-14; leaving the
-  // new terms at half weight gave 2e-5 and two more iterations).
+  // the same Newton iterations and wire shapes within 1e-8 wire radii (measured 2e-14; with the
+  // new terms at half weight the shapes differ by 2e-5 and the solves take two more iterations).
   const double rc = 0.05, rt = 3e-3, r = 0.445e-3;
   std::vector<std::vector<Vec3>> shapes;
   std::vector<int> iterations, follows;

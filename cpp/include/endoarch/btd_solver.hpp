@@ -43,8 +43,8 @@ class BlockTridiagonalLDLT {
   // x = A^{-1} b (x may alias b). Multiplying by explicit 6x6 inverses leaves a residual ~10x
   // that of triangular solves on these ill-conditioned systems (EA l^2 / EI ~ 1e5): a few 1e-9 of
   // |b| on the test system. refine = true adds one step of iterative refinement (one product, one
-  // more O(N) substitution: twice the cost) for ~1e-10. Newton does not need it (measured:
-  // 127.1 vs 128.4 iterations per control step in bench/step_timing.py, the same robustness).
+  // more O(N) substitution: twice the cost) for ~1e-10. Newton does not need it: in
+  // bench/step_timing.py's scenario it takes as many iterations without it, as robustly.
   void solve(const std::vector<Vec6>& b, std::vector<Vec6>& x, bool refine = false);
   int failed_block() const { return failed_block_; }
 

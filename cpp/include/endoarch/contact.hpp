@@ -9,7 +9,8 @@
 // then smooth with an exact tangent, and a handful of wall queries per point per substep suffice.
 // The curvature term matters: a tangent plane alone is off by motion^2 / (2 wall radius), 0.05 mm
 // for 1 mm of sliding around a 10 mm lumen, enough to put points through the wall and force a
-// re-linearised solve (measured: 38% of all Newton iterations went to those re-solves).
+// re-linearised solve (with tangent planes alone a large share of all Newton iterations goes to
+// those re-solves; bench/step_timing.py --no-wall-curvature runs that formulation).
 //
 // Normal (Signorini) contact by an augmented Lagrangian: with gap g and multiplier
 // lambda (warm-started from the previous substep, updated lambda <- max(0, lambda - k_n g) after
@@ -111,7 +112,7 @@ struct ContactParams {
   double tangential_stiffness = 1e4;  // N/m (elastic slip in stick = f_t / k_t)
   double alarm_distance = 0.5e-3;     // points farther than this (plus the motion bound) skip the potential, m
   // Second-order wall expansion (see above) for points whose gap is below this when the wall is
-  // sampled for them; 0 = tangent planes only (the formulation before, for comparison), m.
+  // sampled for them; 0 = tangent planes only (the simpler formulation, for comparison), m.
   double curvature_range = 1.0e-3;
   void validate() const;
 };

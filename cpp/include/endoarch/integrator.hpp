@@ -115,8 +115,8 @@ class RodSystem {
   // On failure the state is restored to what it was before the call.
   // An indefinite Hessian is shifted (Levenberg-Marquardt); the search for the shift starts a
   // decade below the last one that worked, in this step or an earlier one (successive steps of a
-  // compressed wire need similar shifts; measured 60.5 -> 52.3 factorisations per control step in
-  // bench/step_timing.py with Simulation's reset at each control step). set_state, restore_state,
+  // compressed wire need similar shifts, and each failed try costs a factorisation; the
+  // factorisations per control step are in bench/step_timing.py). set_state, restore_state,
   // reset_to_rest and forget_regularisation start it afresh: a step depends on the state and on
   // the steps since the last of those.
   void forget_regularisation() { last_shift_ = kMinShift; }

@@ -26,9 +26,8 @@ struct SimulationOptions {
   // steps of random pushes and twists in three arches (types I, II, IV), the tip stays within
   // 0.4 mm of its path with 22 substeps (the reference's) at 2 substeps as at 4 (0.29-0.36 mm
   // max and 0.07-0.10 mm mean at 2, 0.37 mm max at 4; tests/python/test_sim_simulation.py checks
-  // one). Fewer substeps take
-  // fewer Newton iterations per control step (bench/step_timing.py, type I arch, 2026-12-18: 24 at
-  // 2, 34 at 4; 1.18 vs 1.62 ms median).
+  // one). Fewer substeps take fewer Newton iterations per control step, so a control step costs
+  // less (bench/step_timing.py --substeps 2 / --substeps 4 compares them).
   int substeps = 2;
   double max_translation_speed = 0.040;  // m/s (speeds are clipped to +-)
   double max_rotation_speed = 3.14;      // rad/s
@@ -41,8 +40,8 @@ struct SimulationOptions {
   ContactParams contact;
   // Newton step tolerance: positions relative to the wire length, 1e-5 of 450 mm = 4.5 um, and
   // rotations 1e-5 rad. The solve converges quadratically by then, so the state is far closer;
-  // the wall is a sampled field, and tighter tolerances buy nothing (measured 2026-12-18:
-  // 37.2 -> 33.9 iterations per control step in bench/step_timing.py from 1e-7).
+  // the wall is a sampled field, and tighter tolerances buy nothing but Newton iterations
+  // (bench/step_timing.py --newton-tolerance compares them).
   NewtonOptions newton = {40, 1e-5, 30};
   // A substep whose Newton solve fails is retried as two half steps, down to 2^-max_bisections of
   // the substep (snap-through of the tip, sudden contact changes); only then the step fails.
