@@ -8,7 +8,7 @@ import pytest
 
 from endoarch.anatomy import AorticArch, GeometryDistribution
 from endoarch.anatomy.io import load_centerlines, load_mesh, tree_from_polylines
-from endoarch.anatomy.vtp import PolyData, read_vtp, write_vtp
+from endoarch.vtp import PolyData, read_vtp, write_vtp
 
 
 @pytest.fixture(scope="module")
@@ -165,8 +165,8 @@ def test_distribution_rejects_bad_parameters(kwargs, match):
 
 
 def test_disjoint_seed_ranges_share_no_arch():
-    """Training on [0, 2**30) and evaluating on [2**30, 2**31) never draws the same arch seed;
-    the default range draws as before (the same stream as the full range)."""
+    """Training on [0, 2**30) and evaluating on [2**30, 2**31) never draws the same arch seed
+    (the default range is the full one, [0, 2**31))."""
     train = GeometryDistribution.paper(seed_range=(0, 2**30))
     held_out = GeometryDistribution.paper(seed_range=(2**30, 2**31))
     rng = np.random.default_rng(1)

@@ -34,7 +34,7 @@ from hypothesis.extra import numpy as hnp  # noqa: E402
 from endoarch import _core  # noqa: E402
 from endoarch.anatomy import AorticArch, meshing  # noqa: E402
 from endoarch.anatomy.io import load_arch, load_centerlines, load_mesh  # noqa: E402
-from endoarch.anatomy.vtp import PolyData, write_vtp  # noqa: E402
+from endoarch.vtp import PolyData, write_vtp  # noqa: E402
 from endoarch.envs import AorticArchNav  # noqa: E402
 from endoarch.rl.config import TrainConfig, apply_overrides  # noqa: E402
 from endoarch.sim import Rod, Simulation, VesselMesh, WireSpec  # noqa: E402

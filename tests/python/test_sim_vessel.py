@@ -233,7 +233,7 @@ def test_from_file(tmp_path, capsule, suffix):
         meshio.write(str(path), meshio.Mesh(np.asarray(tm.vertices) / 10.0, [("triangle", np.asarray(tm.faces))]))
         loaded = VesselMesh.from_file(path, scale=10.0)  # the file is in cm
     elif suffix == ".vtp":
-        from endoarch.anatomy.vtp import PolyData, write_vtp
+        from endoarch.vtp import PolyData, write_vtp
         write_vtp(path, PolyData(np.asarray(tm.vertices), polys=list(np.asarray(tm.faces))))
         loaded = VesselMesh.from_file(path)
     else:

@@ -13,6 +13,8 @@ from typing import Sequence
 
 import numpy as np
 
+from endoarch.vtp import PolyData, read_vtp, write_vtp
+
 from .arch import AorticArch, Branch
 from .meshing import LumenMesh, is_closed_and_oriented, signed_volume
 
@@ -69,9 +71,8 @@ def _check_points(path: Path, points: np.ndarray, what: str) -> None:
 # --------------------------------------------------------------------------- meshes
 
 def save_mesh(mesh: LumenMesh, path) -> None:
-    """STL / OBJ through trimesh, VTP through :mod:`.vtp`."""
+    """STL / OBJ through trimesh, VTP through :mod:`endoarch.vtp`."""
     if _suffix(path, MESH_SUFFIXES, "mesh") == ".vtp":
-        from .vtp import PolyData, write_vtp
         write_vtp(path, PolyData(mesh.vertices, polys=list(mesh.faces)))
     else:
         mesh.to_trimesh().export(str(path))
@@ -87,12 +88,8 @@ def load_mesh(path, scale: float = 1.0) -> LumenMesh:
     path, suffix = _input_file(path, MESH_SUFFIXES, "mesh")
     with _reading(path, "mesh"):
         if suffix == ".vtp":
-            from .vtp import read_vtp
             data = read_vtp(path)
-            faces = [p for p in data.polys if len(p) >= 3]
-            # Fan-triangulate polygons (VTP surfaces are almost always triangles already).
-            tris = [[p[0], p[k], p[k + 1]] for p in faces for k in range(1, len(p) - 1)]
-            vertices, faces = data.points, np.array(tris, dtype=np.int64).reshape(-1, 3)
+            vertices, faces = data.points, data.triangles()
         else:
             # Unprocessed first: processing would drop non-finite vertices silently.
             raw = trimesh.load(str(path), force="mesh", process=False)
@@ -133,7 +130,6 @@ def save_centerlines(arch: AorticArch, path) -> None:
         arrays.update({f"radii_{i}": b.radii for i, b in enumerate(branches)})
         np.savez_compressed(path, meta=np.array(json.dumps(meta)), **arrays)
     else:
-        from .vtp import PolyData, write_vtp
         points = np.concatenate([b.centerline for b in branches])
         sizes = np.cumsum([0] + [len(b.centerline) for b in branches])
         write_vtp(path, PolyData(
@@ -264,7 +260,6 @@ def _read_centerlines(path: Path, suffix: str, scale: float, names, merge_tol: f
             records = [dict(t, centerline=data[f"centerline_{i}"], radii=data[f"radii_{i}"])
                        for i, t in enumerate(meta.pop("tree"))]
         return _branches_from_records(records, scale), meta
-    from .vtp import read_vtp
     data = read_vtp(path)
     if not data.lines:
         raise ValueError(f"{path}: no polylines (Lines) in the file")

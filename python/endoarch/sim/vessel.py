@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from endoarch import _core
+from endoarch.vtp import read_vtp
 
 #: Metres per millimetre: the only vessel unit conversion in the package.
 MM = 1e-3
@@ -45,19 +46,16 @@ def _as_vertices_mm(vertices_mm) -> np.ndarray:
 
 
 def _read_mesh_file(path: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and triangles of a mesh file (the file's own units), by trimesh, meshio or the
-    anatomy package's VTP reader."""
+    """Vertices and triangles of a mesh file (the file's own units), by trimesh, meshio or
+    :mod:`endoarch.vtp`."""
     if suffix in (".stl", ".obj", ".ply"):
         import trimesh
         tm = trimesh.load(str(path), force="mesh", process=True)
         return np.asarray(tm.vertices), np.asarray(tm.faces)
     if suffix == ".vtp":
-        # VTK XML PolyData: meshio does not read it; the anatomy package's reader does.
-        from endoarch.anatomy.vtp import read_vtp
+        # VTK XML PolyData: meshio does not read it
         data = read_vtp(path)
-        polys = [np.asarray(p) for p in data.polys if len(p) >= 3]
-        tris = [[p[0], p[k], p[k + 1]] for p in polys for k in range(1, len(p) - 1)]
-        return np.asarray(data.points), np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+        return np.asarray(data.points), data.triangles()
     import meshio
     m = meshio.read(str(path))
     tri = [c.data for c in m.cells if c.type == "triangle"]

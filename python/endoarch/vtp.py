@@ -5,6 +5,9 @@ format of centerlines and surfaces from VMTK or the Vascular Model Repository. P
 shares its DataArray encodings (ascii, base64 binary, appended, raw, zlib/lzma) with .vtu,
 so this module walks the PolyData element tree and hands every DataArray to meshio's .vtu
 decoder; only the element layout is handled here. Writing uses plain ascii arrays.
+
+A file format, below the layers: the anatomy (centerline and mesh files) and the simulator
+(``VesselMesh.from_file``) both read it.
 """
 
 from __future__ import annotations
@@ -22,6 +25,14 @@ class PolyData:
     lines: list[np.ndarray] = field(default_factory=list)     # point index arrays
     polys: list[np.ndarray] = field(default_factory=list)     # point index arrays
     point_data: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def triangles(self) -> np.ndarray:
+        """The polygons as (F, 3) int64 triangles, each polygon fan-triangulated from its first
+        point (VTP surfaces are almost always triangles already); lines and polygons of fewer
+        than 3 points are left out."""
+        polys = [p for p in self.polys if len(p) >= 3]
+        tris = [[p[0], p[k], p[k + 1]] for p in polys for k in range(1, len(p) - 1)]
+        return np.array(tris, dtype=np.int64).reshape(-1, 3)
 
 
 def _decoder(root: ET.Element):
