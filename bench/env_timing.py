@@ -1,6 +1,6 @@
 """What the environment adds to the simulation step, measured on identical simulation work.
 
-    python bench/env_timing.py [--steps 600] [--repeats 3] [--seed 0] [--out bench/results/env_timing.json]
+    python bench/env_timing.py [--steps 600] [--repeats 5] [--seed 0] [--out bench/results/env_timing.json]
 
 One type I arch (seed 0), eval-mode episodes (up to 450 steps), kinematic insertion (the env's
 defaults), a fixed sequence of random commands biased forward so that the wire goes deep.
@@ -21,7 +21,9 @@ environment with negative cost. So:
    the same simulation work.
 
 The overhead is then the env's time minus the bare simulation's time for the same steps
-(>= 0 up to timing noise). Steps and resets are timed separately. An instrumented env pass
+(>= 0 up to timing noise). A busy machine preempts either side at random and only ever adds
+time, so the headline figures sum each step's fastest pass; the passes' own totals are given
+beside them ("as run"), with the overhead of each pair of passes. Steps and resets are timed separately. An instrumented env pass
 (not part of the ratio) splits the step into the simulation, the tracking points, the path
 length along the centerline (the reward), the contact force sum, the vessel-end check, the
 observation vector, the info dict and the rest; rendering is off in the timed env (render_mode
@@ -199,7 +201,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  epilog="See the module docstring (python -m pydoc bench/env_timing.py) for the method.")
     ap.add_argument("--steps", type=int, default=600, help="control steps per pass (default 600)")
-    ap.add_argument("--repeats", type=int, default=3, help="timed passes per side, alternating env and bare (default 3)")
+    ap.add_argument("--repeats", type=int, default=5, help="timed passes per side, alternating env and bare (default 5)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the env's first reset and of the commands")
     ap.add_argument("--no-split", action="store_true", help="skip the instrumented pass that splits the env step")
     ap.add_argument("--out", default=None, help="JSON output (default bench/results/env_timing.json)")
@@ -224,8 +226,12 @@ def main() -> None:
         print(f"repeat {r}: env {env_steps[-1].sum():.3f} s, bare {sim_steps[-1].sum():.3f} s", file=sys.stderr)
 
     n = args.steps
-    env_tot = statistics.median(float(s.sum()) for s in env_steps)
-    sim_tot = statistics.median(float(s.sum()) for s in sim_steps)
+    # Each step's fastest pass: the machine may be busy, and being preempted only adds time, so
+    # the per-step minimum over the passes is the least disturbed figure of each side.
+    env_tot = float(np.stack(env_steps).min(axis=0).sum())
+    sim_tot = float(np.stack(sim_steps).min(axis=0).sum())
+    env_run = statistics.median(float(s.sum()) for s in env_steps)
+    sim_run = statistics.median(float(s.sum()) for s in sim_steps)
     paired = np.median(np.stack(env_steps), axis=0) - np.median(np.stack(sim_steps), axis=0)
     n_resets = len(rec["ends"])
     figures = {
@@ -246,6 +252,9 @@ def main() -> None:
         "sim_ms_per_step": round(sim_tot / n * 1e3, 4),
         "overhead_ms_per_step": round((env_tot - sim_tot) / n * 1e3, 4),
         "overhead_fraction": round(env_tot / sim_tot - 1.0, 4),
+        "as_run_env_ms_per_step": round(env_run / n * 1e3, 4),
+        "as_run_sim_ms_per_step": round(sim_run / n * 1e3, 4),
+        "as_run_overhead_fraction": round(env_run / sim_run - 1.0, 4),
         "overhead_fraction_per_repeat": [round(float(e.sum() / s.sum() - 1.0), 4)
                                          for e, s in zip(env_steps, sim_steps)],
         "overhead_ms_per_step_paired_median": round(float(np.median(paired)) * 1e3, 4),

@@ -149,7 +149,8 @@ def env(d: dict) -> list[str]:
         f"({d['episodes']} episodes; endings {', '.join(f'{k} {v}' for k, v in sorted(d['episode_endings'].items()))}"
         f"; mean inserted length {d['inserted_mm']['mean']} mm). The bare simulation replays the env's episode "
         f"boundaries and start rotations on the env's own Simulation, and every pass gave the same positions hash, "
-        f"so both sides did the same simulation work; {d['repeats']} passes per side, alternating, medians. "
+        f"so both sides did the same simulation work; {d['repeats']} passes per side, alternating; each step's "
+        f"fastest pass counts (a busy machine only adds time). "
         f"{_prov(d)}{_load(d)}.", "",
         "| figure | env | bare simulation |", "|---|---|---|",
         f"| control steps per second | {d['env_steps_per_second']} | {d['sim_steps_per_second']} |",
@@ -157,9 +158,12 @@ def env(d: dict) -> list[str]:
     ]
     if "env_ms_per_reset" in d:
         lines.append(f"| ms per reset (median) | {d['env_ms_per_reset']:.3f} | {d['sim_ms_per_reset']:.3f} |")
+    if "as_run_env_ms_per_step" in d:
+        lines.append(f"| ms per step as run (median pass) | {d['as_run_env_ms_per_step']:.3f} | "
+                     f"{d['as_run_sim_ms_per_step']:.3f} |")
     per = ", ".join(f"{x:+.0%}" for x in d["overhead_fraction_per_repeat"])
     lines += ["", f"The environment adds {d['overhead_ms_per_step']:.3f} ms per step, {d['overhead_fraction']:+.0%} "
-                  f"of the bare step (per pass {per}; median of the per-step differences "
+                  f"of the bare step (as run: per pair of passes {per}; median of the per-step differences "
                   f"{d['overhead_ms_per_step_paired_median']:.3f} ms). Target: at most +20%."]
     if "split_ms_per_step" in d:
         s = d["split_ms_per_step"]
