@@ -133,6 +133,11 @@ def step_tube(d: dict) -> list[str]:
         "| figure | value |", "|---|---|",
     ] + _step_rows(d) + [
         f"| median per insertion | {' / '.join(str(x) for x in d['median_ms_per_step_per_repeat'])} ms |",
+    ]
+    if "fastest_of_repeats_ms_per_step" in d:
+        q = d["fastest_of_repeats_ms_per_step"]
+        lines.append(f"| each step's fastest insertion: median / p90 / max | {q['median']} / {q['p90']} / {q['max']} ms |")
+    lines += [
         f"| first insertion, with the field's brick builds: median / max | {f['median_ms_per_step']} / "
         f"{f['max_ms_per_step']} ms |",
         f"| all insertions bit for bit alike | {'yes' if d['insertions_identical'] else 'no'} |",

@@ -32,7 +32,8 @@ and 7.5 Hz a step inserts 3.33 mm; a step is timed when the middle of its insert
 window: 89 steps, from 76.7 to 373.3 mm.
 Each insertion starts fresh (0 mm inserted, rest shape). The first one builds the lazy field's
 bricks as the wire reaches them and is reported apart; then --repeats fresh insertions
-(``reset`` to 0 mm, the field kept) are timed over the window and pooled. Every insertion must
+(``reset`` to 0 mm, the field kept) are timed over the window and pooled; beside the pooled
+figures, those of each window step's fastest insertion (preemption only adds time). Every insertion must
 give the same positions hash (the reset is exact), or the bench says so.
 
 Ends with one JSON line of the figures, also written to --out (default
@@ -179,7 +180,7 @@ def run_tube(sim: Simulation, args) -> dict:
     first = Recorder()
     window = tube_insertion(sim, first, lo, hi)
     pooled = Recorder()  # the timed fresh insertions; the hash restarts for each
-    hashes, per_repeat = [first.hash.hexdigest()], []
+    hashes, per_repeat, by_step = [first.hash.hexdigest()], [], []
     for _ in range(args.repeats):
         rec = Recorder()
         n0 = len(pooled.totals)
@@ -191,6 +192,9 @@ def run_tube(sim: Simulation, args) -> dict:
             getattr(pooled, name).extend(getattr(rec, name))
         pooled.split += rec.split
         per_repeat.append(round(float(np.median(pooled.totals[n0:])) * 1e3, 3))
+        by_step.append(rec.totals)
+    # Each window step's fastest insertion: preemption on a busy machine only adds time.
+    fastest = np.min(np.array(by_step), axis=0) * 1e3
     identical = len(set(hashes)) == 1
     if not identical:
         print(f"warning: fresh insertions differ in their positions hash: {hashes}", file=sys.stderr)
@@ -201,6 +205,9 @@ def run_tube(sim: Simulation, args) -> dict:
             "steps_per_insertion": first.hashed_steps,
             "repeats": args.repeats,
             "median_ms_per_step_per_repeat": per_repeat,
+            "fastest_of_repeats_ms_per_step": {"median": round(float(np.median(fastest)), 3),
+                                               "p90": round(float(np.percentile(fastest, 90)), 3),
+                                               "max": round(float(fastest.max()), 3)},
             "first_insertion_with_field_builds": {
                 "field": args.field,
                 "median_ms_per_step": round(float(np.median(first.totals)) * 1e3, 3),
