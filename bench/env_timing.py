@@ -23,11 +23,13 @@ environment with negative cost. So:
 The overhead is then the env's time minus the bare simulation's time for the same steps
 (>= 0 up to timing noise). A busy machine preempts either side at random and only ever adds
 time, so the headline figures sum each step's fastest pass; the passes' own totals are given
-beside them ("as run"), with the overhead of each pair of passes. Steps and resets are timed separately. An instrumented env pass
-(not part of the ratio) splits the step into the simulation, the tracking points, the path
-length along the centerline (the reward), the contact force sum, the vessel-end check, the
-observation vector, the info dict and the rest; rendering is off in the timed env (render_mode
-None, as in training) and is timed on its own per rgb_array frame.
+beside them ("as run"), with the overhead of each pair of passes. Steps and resets are timed
+apart. An instrumented env pass (not part of the ratio; each part's time excludes the parts
+inside it) splits the step into the simulation, the tracking points, the path length along the
+centerline (the reward), the contact force sum, the wire and tip positions read, the success
+and vessel-end checks, the action's check, the observation vector, the info dict and the rest;
+rendering is off in the timed env (render_mode None, as in training) and is timed on its own
+per rgb_array frame.
 
 Ends with one JSON line of the figures, also written to ``--out`` with the commit, the machine
 and the load average at the start (the machine may be busy; the ratio comes from both sides
