@@ -217,7 +217,7 @@ def test_cli_rejects_bad_type(capsys):
 
 
 def test_lao_projection():
-    from endoarch.anatomy.drawing import lao_rotation, project_lao
+    from endoarch.anatomy.frames import lao_rotation, project_lao
     r = lao_rotation()
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(project_lao([[0, 0, 10]]), [[0, 10 * np.cos(np.radians(5))]])

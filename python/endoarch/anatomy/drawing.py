@@ -8,34 +8,16 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from .arch import AorticArch
+from .frames import LAO_ROT_X_DEG, LAO_ROT_Z_DEG, project_lao
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-#: The paper's tracking view: -25 deg about z, then 5 deg about x (LAO).
-LAO_ROT_Z_DEG = -25.0
-LAO_ROT_X_DEG = 5.0
 #: Triangles of the display mesh (3-D rendering of the full contact mesh is slow).
 DRAWING_TRIANGLES = 6000
 _CENTERLINE_COLOR = "#1a9641"  # green, as in the paper's figures
 _WALL_COLOR = np.array([0.85, 0.35, 0.32])
-
-
-def lao_rotation(rot_z_deg: float = LAO_ROT_Z_DEG, rot_x_deg: float = LAO_ROT_X_DEG):
-    """Rotation matrix of the tracking frame: first about z, then about x."""
-    cz, sz = np.cos(np.radians(rot_z_deg)), np.sin(np.radians(rot_z_deg))
-    cx, sx = np.cos(np.radians(rot_x_deg)), np.sin(np.radians(rot_x_deg))
-    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    return rx @ rz
-
-
-def project_lao(points, rot_z_deg: float = LAO_ROT_Z_DEG,
-                rot_x_deg: float = LAO_ROT_X_DEG) -> np.ndarray:
-    """(N, 3) mm -> (N, 2) tracking coordinates (x', z') in mm."""
-    p = np.asarray(points, dtype=float) @ lao_rotation(rot_z_deg, rot_x_deg).T
-    return p[..., [0, 2]]
 
 
 def _pyplot():

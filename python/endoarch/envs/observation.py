@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from endoarch.anatomy.drawing import LAO_ROT_X_DEG, LAO_ROT_Z_DEG, lao_rotation
+from endoarch.anatomy.frames import LAO_ROT_X_DEG, LAO_ROT_Z_DEG, lao_rotation
 
 #: Arc lengths (mm, measured along the PROJECTED wire from the tip) of the tracking points.
 TRACKING_OFFSETS_MM = (0.0, 2.0, 4.0)
