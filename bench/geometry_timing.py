@@ -10,7 +10,8 @@ decimation), the validated ``VesselMesh``, its lazy distance field (the brick in
 random commands (kinematic insertion, as the environment) runs on it, and the bricks of the field
 that the episode built (count, seconds, MB) are reported: the part of the field's cost that the
 lazy build moves into the episode. ``--compare-eager`` also times the eager field build of the
-same mesh (the build before lazy bricks), side by side in the same run.
+same mesh (every brick's values computed up front, ``distance_field(lazy=False)``), side by side in
+the same run.
 
 Resident memory is read after each arch while the last ``--cache`` geometries are kept alive, as
 the environment's geometry cache does; its growth over the cached count is the memory per
