@@ -1,7 +1,8 @@
 """endoarch-demo: the paper's J-tip guidewire bending under a tip load (static, geometrically
 exact), then springing back (backward-Euler dynamics). Prints a table and writes a PNG.
 
-(The main job of the README is now endoarch-train; this demo shows the rod core alone.)
+It shows the rod core alone, without anatomy, contact or learning (endoarch-train is the main
+command).
 """
 
 from __future__ import annotations

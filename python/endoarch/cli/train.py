@@ -3,7 +3,7 @@
     endoarch-train                               # the quick preset (about 14 minutes)
     endoarch-train --config cpu-lstm total_steps=500000 num_workers=2
     endoarch-train --config my_run.toml          # a file: full config or {preset = ..., overrides}
-    endoarch-train --resume runs/quick-20261215-101500
+    endoarch-train --resume runs/<run>           # a run folder: go on from its last checkpoint
     endoarch-train --list-presets
 """
 

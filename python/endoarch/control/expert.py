@@ -6,8 +6,8 @@ node positions tip first, inserted length, rotation, insertion force). Each cont
 
 1. locates the tip: inside the aorta's lumen on the aorta's own centerline (``aorta_ref``; the
    plain nearest-centerline projection falls onto a branch whose ostium the tip passes, and the
-   path then runs up that branch and back down, which left the tip dithering at the lsa ostium
-   on the way to the lcca / bct), elsewhere by the plain projection (``arch.graph.project``);
+   path then runs up that branch and back down, leaving the tip dithering at the lsa ostium on
+   the way to the lcca / bct), elsewhere by the plain projection (``arch.graph.project``);
 2. takes the centerline path from there to the target (``arch.graph.path``) and an *aim point*
    on it: ``lookahead`` mm ahead, but never more than ``into`` mm past the next ostium where the
    path turns into a branch (``into_ostium``: measured from where the branch's centerline leaves
@@ -34,41 +34,11 @@ node positions tip first, inserted length, rotation, insertion force). Each cont
    path; each recovery offsets the aimed bend by the next of ``biases`` (deg), so that repeated
    tries come in at different angles.
 
-Measured (simulator of this repository, the 2 N hand limit that was the env's default before
-2026-12-17, type I arches at scale 1, env seed = arch seed, 200 steps): arch seeds 0-19: 3/20 reached (all lsa; 55, 53 and 62 steps, within
-the eval sets' 143-step budget; 4/20 on the core before 2026-12-15); arch seeds 20-39: 4/20
-(lsa 2/3, lcca 2/5, rcca 0/6, rsa 0/3, bct 0/3; 50-110 steps) against 2/20 before: items 1, 2
-and 6 take the wire past the lsa ostium to shallow lcca targets, where the previous version
-kept retracting at the lsa ostium. Far from the majority of targets the issue asks for.
-
-What limits it (measured this way, ``bench/expert_reach.py``): the push. Past a branch's
-ostium the stiff shaft (0.89 mm, 80 GPa, behind a 15 mm soft tip) must itself bend into the
-branch. Pushed with 2 N, the hand limit of the default environment, the shaft bows into the
-aorta instead (it prolapses) and the tip falls back out of the branch: from arch seed 8's state
-with the tip 18 mm short of an lcca target, full push, half push and push with oscillating twist
-all gave < 2 mm progress, and so did friction 0 and a 10x or 100x softer wire (a frictionless,
-quasi-static elastic wire in rigid walls takes the same shapes at any Young's modulus, so only
-the force limit depends on it). 100 random command sequences of 30 steps from such states (arch
-seeds 5 and 8) got no closer than 17-21 mm at the 2 N limit; without the limit 4 of 100 reached
-seed 5's target, all with pushes of 17-26 N. The reference simulator drives the insertion
-kinematically, with whatever force it takes; ``max_insertion_force=0`` does the same here.
-
-| type I, scale 1, 200 steps | seeds 0-19 | seeds 20-39 |
-|---|---|---|
-| 2 N hand limit (``max_insertion_force=2``) | 3/20 (lsa 3/6) | 4/20 (lsa 2/3, lcca 2/5) |
-| kinematic insertion (the env's default since 2026-12-17) | 4/20 | 4/20 |
-| kinematic, ``jam_steps=1000, stuck_steps=30`` (push through jams) | 11/20 (lsa 6/6, lcca 2/6, rsa 2/5, rcca 1/2) | 9/20 (bct 2/3, lcca 3/5, lsa 2/3, rsa 1/3, rcca 1/6) |
-
-The episodes reached by pushing through took pushes of up to 18-19 N at the insertion point
-and total wall forces of up to 56-71 N, an order of magnitude above the hand limit: figures the
-paper, whose simulator reported no forces, could not show. Even so, 20/40 is not the clear
-majority the issue asks for; what remains is mostly entering the bct (a U-turn from the arch)
-and choosing the rcca over the rsa at the bct's bifurcation. (2 of the 40 episodes ended in a
-simulation error: kinematic pushes of 5-10 N into a branch's wall.)
-
-:class:`endoarch.control.LookaheadExpert` (``lookahead.py``) keeps these rules and, where they
-get stuck, tries short manoeuvres on the simulation itself: 35/40 of the same episodes (29/40
-within 143 steps), the eval sets' selector.
+How many targets it reaches per insertion model, with what push, and what limits it (the push:
+the stiff shaft must itself bend into a branch) is in docs/experts.md, measured by
+``bench/expert_reach.py``. :class:`endoarch.control.LookaheadExpert` (``lookahead.py``) keeps
+these rules and, where they get stuck, tries short manoeuvres on the simulation itself: the eval
+sets' reachability oracle.
 """
 
 from __future__ import annotations
