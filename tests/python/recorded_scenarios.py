@@ -18,8 +18,9 @@ import numpy as np
 from endoarch.control import ExpertController, run_expert_episode
 from endoarch.envs import AorticArchNav
 
-# Recorded on an AMD EPYC (AVX2) with the current core; a change that moves the physics by even an
-# ulp can make a knife-edge case pass, and record_scenarios.py then finds new constants.
+# Recorded by tests/python/record_scenarios.py on an AMD EPYC (AVX2); a change that moves the
+# physics by even an ulp can make a knife-edge case pass, and record_scenarios.py then finds new
+# constants.
 STARVED_PUSH = {"seed": 0, "max_newton_iterations": 2}  # run_starved_push
 TWISTED_PUSH = {"seed": 124, "fail_step": 99}     # run_twisted_push
 PUSH_LIMIT_LCCA = {"arch_seed": 9}                # run_push_limit

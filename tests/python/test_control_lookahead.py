@@ -14,12 +14,10 @@ from endoarch.anatomy import GeometryDistribution
 
 # Type I arches at scale 1, one episode per arch seed (env seed = arch seed draws the target
 # uniformly along the supra-aortic branches), kinematic insertion (the env's default), 200 steps
-# as bench/expert_reach.py. Measured there on the core of 2026-12-18 session 9: 8 of these 12 (26
-# of seeds 0-39, all within the eval sets' 143 steps); the scripted expert alone, pushing through
-# jams, 5 of these 12 (18 of 40). On the session-8 core: 7 of 12 (26/40) and 6 of 12 (16/40). The
-# expert's reach has fallen with the core changes since it was tuned: 35/40 and 9/12 before
-# 2026-12-17, 29/40 on that day's core, 26/40 since (27/40 at 4 substeps per control step): the
-# test asks for a majority, 7 of 12.
+# as bench/expert_reach.py, which measures the reach over seeds 0-39 (docs/experts.md has the
+# figures: 8 of these 12 in the latest measurement; the scripted expert alone, pushing through
+# jams, 5). The reach moves with changes to the physics (the rules were tuned on an earlier
+# core), so the test asks for a majority, 7 of 12, rather than the measured count.
 MAJORITY_SEEDS = range(0, 12)
 MAJORITY_STEPS = 200
 MAJORITY_MIN = 7  # of 12: a majority

@@ -27,8 +27,8 @@ def make_sim(arch_vessel, **kw):
 def test_the_tip_path_in_an_arch_hardly_depends_on_the_substep_count(arch_vessel):
     # Validation case 13 in an arch: 25 control steps of full push with random twist, then 15 of
     # random push and twist, friction 0.1 and the 2 N limit. The tip's path with 2 (the default)
-    # and 4 substeps per control step stays within 1 mm (measured 0.2-0.4 mm in types I, II, IV
-    # on 2026-12-18) of the path with the reference's 22 substeps.
+    # and 4 substeps per control step stays within 1 mm (measured 0.2-0.4 mm in types I, II, IV)
+    # of the path with the reference's 22 substeps.
     def tip_path(substeps):
         sim = make_sim(arch_vessel, substeps=substeps)
         rng = np.random.default_rng(1)
@@ -191,10 +191,10 @@ def test_a_failed_step_raises_and_the_simulation_can_be_reset(arch_vessel):
 
 def test_a_substep_that_fails_at_every_bisection_is_held_instead_of_failing():
     """hold_when_stuck redoes a substep that fails even at the smallest bisection holding the
-    proximal end. The jams it was made for (a tip that the push would drive through the wall) no
-    longer occur since the in-step multiplier update: 192 episodes of forward-biased random
-    commands in 8 type I arches, kinematic and 2 N pushes, snap damping and the hold off, had no
-    failed step (2026-12-18). A solver starved to a few Newton iterations stands in
+    proximal end. The jams it was made for (a tip that the push would drive through the wall) are
+    rare with the in-step multiplier update: 192 episodes of forward-biased random commands in 8
+    type I arches (as bench/sim_robustness.py drives them), kinematic and 2 N pushes, snap damping
+    and the hold off, had no failed step. A solver starved to a few Newton iterations stands in
     (recorded_scenarios.STARVED_PUSH): an advancing substep fails at every bisection, a held one
     converges. Re-record with tests/python/record_scenarios.py if that changes."""
     steps, _, error = run_starved_push(STARVED_PUSH["seed"], False, STARVED_PUSH["max_newton_iterations"])
