@@ -464,7 +464,7 @@ class Experiment:
         if self.evalset_path.exists():
             raise ValueError(f"{self.evalset_path} exists already (delete it to make it anew)")
         from endoarch.anatomy import GeometryDistribution
-        from endoarch.envs.evalset import make_evalset
+        from endoarch.control import make_evalset
         p = self.spec.protocol
         cfg = self.config(self.cells[0])
         es = make_evalset(GeometryDistribution.from_dict(dict(p.distribution)), p.n, p.draw_seed,
