@@ -2,6 +2,12 @@
 
 Knows nothing about the physics: only numpy/scipy here at import time; scikit-image,
 trimesh and matplotlib are imported where meshing, I/O or drawing need them.
+
+Modules, each importing only those before it: ``arch_types`` (the generator's tables),
+``spline``, ``tree`` (:class:`Branch`), ``paths`` (centerline graph), ``frames`` (the LAO view),
+``surface`` (:class:`LumenMesh` and its files), ``centerlines`` (centerline files), ``meshing``
+(lumen surface from centerlines), ``arch`` (:class:`AorticArch`), ``distribution``, ``io`` (all
+file I/O in one place) and ``drawing``.
 """
 
 from .arch import AorticArch, Branch

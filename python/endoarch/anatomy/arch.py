@@ -6,56 +6,17 @@ import hashlib
 import numbers
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING, Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from . import arch_types as T
+from .centerlines import load_centerlines, save_centerlines
+from .meshing import mesh_arch
+from .paths import CenterlineGraph
 from .spline import HermiteCurve
-
-if TYPE_CHECKING:  # imported lazily at run time: meshing pulls in scikit-image/trimesh
-    from .meshing import LumenMesh
-    from .paths import CenterlineGraph
-
-
-@dataclass(eq=False)
-class Branch:
-    """One artery: its centerline (N, 3) in mm, radii (N,) in mm and place in the tree.
-
-    ``parent`` is the parent branch's name (``None`` for the root, the aorta) and ``origin``
-    the index of the parent centerline point where this branch starts; the branch's first
-    point coincides with that parent point.
-    """
-
-    name: str
-    centerline: np.ndarray
-    radii: np.ndarray
-    parent: str | None = None
-    origin: int | None = None
-
-    def __post_init__(self):
-        self.centerline = np.ascontiguousarray(self.centerline, dtype=float)
-        self.radii = np.ascontiguousarray(self.radii, dtype=float)
-        if self.centerline.ndim != 2 or self.centerline.shape[1] != 3:
-            raise ValueError(f"branch {self.name!r}: centerline must have shape (N, 3)")
-        if len(self.centerline) < 2:
-            raise ValueError(f"branch {self.name!r}: a centerline needs at least 2 points")
-        if self.radii.shape != (len(self.centerline),):
-            raise ValueError(f"branch {self.name!r}: radii must have shape (N,) matching "
-                             f"the centerline, got {self.radii.shape}")
-        if np.any(~np.isfinite(self.radii)) or np.any(self.radii <= 0):
-            raise ValueError(f"branch {self.name!r}: radii must be finite and > 0")
-        if (self.parent is None) != (self.origin is None):
-            raise ValueError(f"branch {self.name!r}: parent and origin go together")
-
-    @property
-    def length(self) -> float:
-        """Arc length of the centerline polyline in mm."""
-        return float(np.linalg.norm(np.diff(self.centerline, axis=0), axis=1).sum())
-
-    @property
-    def diameters(self) -> np.ndarray:
-        return 2.0 * self.radii
+from .surface import LumenMesh, is_closed_and_oriented, load_mesh, signed_volume
+from .tree import Branch, check_tree
 
 
 # --------------------------------------------------------------------------- validation
@@ -209,39 +170,11 @@ class AorticArch:
 
     def __init__(self, branches: Iterable[Branch], *, params: Mapping[str, Any] | None = None,
                  geometry_id: str | None = None, mesh: "LumenMesh | None" = None):
-        self.branches: dict[str, Branch] = {}
-        for b in branches:
-            if b.name in self.branches:
-                raise ValueError(f"duplicate branch name {b.name!r}")
-            self.branches[b.name] = b
-        roots = [b for b in self.branches.values() if b.parent is None]
-        if len(roots) != 1:
-            raise ValueError(f"exactly one root branch (parent None) expected, "
-                             f"got {[b.name for b in roots]}")
-        self.root = roots[0].name
-        for b in self.branches.values():
-            if b.parent is None:
-                continue
-            if b.parent not in self.branches:
-                raise ValueError(f"branch {b.name!r}: unknown parent {b.parent!r}")
-            n = len(self.branches[b.parent].centerline)
-            if not 0 <= b.origin < n:
-                raise ValueError(f"branch {b.name!r}: origin {b.origin} outside its "
-                                 f"parent's {n} points")
-        self._check_acyclic()
+        self.branches, self.root = check_tree(branches)
         self.params: dict[str, Any] = dict(params or {})
         self.geometry_id = geometry_id or f"custom-{self.content_hash()[:16]}"
         self._mesh = mesh
         self._graph: CenterlineGraph | None = None
-
-    def _check_acyclic(self):
-        for name in self.branches:
-            seen = set()
-            while name is not None:
-                if name in seen:
-                    raise ValueError(f"branch tree has a cycle through {name!r}")
-                seen.add(name)
-                name = self.branches[name].parent
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -290,10 +223,26 @@ class AorticArch:
 
     @classmethod
     def from_files(cls, mesh_path, centerlines_path, *, scale: float = 1.0,
-                   **kwargs) -> "AorticArch":
-        """Load a patient or phantom geometry; see :func:`endoarch.anatomy.io.load_arch`."""
-        from .io import load_arch
-        return load_arch(mesh_path, centerlines_path, scale=scale, **kwargs)
+                   names: Sequence[str] | None = None, merge_tol: float = 0.5) -> "AorticArch":
+        """A patient or phantom geometry from a lumen mesh and its centerlines (formats and
+        ``scale``: :mod:`endoarch.anatomy.io`; ``names`` and ``merge_tol``:
+        :func:`~endoarch.anatomy.io.load_centerlines`).
+
+        ``mesh_path`` may be ``None`` to mesh the centerlines' spheres instead.
+        """
+        branches, meta = load_centerlines(centerlines_path, scale, names, merge_tol)
+        mesh = load_mesh(mesh_path, scale) if mesh_path is not None else None
+        if mesh is not None and not (is_closed_and_oriented(mesh.faces) and signed_volume(mesh.vertices, mesh.faces) > 0):
+            # the simulator needs a closed, outward lumen (every edge in two faces, wound oppositely):
+            # say so here, naming the file
+            raise ValueError(f"{mesh_path}: the lumen mesh is not a closed, consistently oriented surface "
+                             "(open, non-manifold or duplicated faces); cap its open ends, or pass "
+                             "mesh_path=None to mesh the centerlines")
+        params = dict(meta.get("params") or {})
+        params.update({"source": "files", "mesh_path": None if mesh_path is None else
+                       str(mesh_path), "centerlines_path": str(centerlines_path),
+                       "file_scale": float(scale)})
+        return cls(branches, params=params, mesh=mesh)
 
     # ----------------------------------------------------------------- simple queries
     @property
@@ -375,7 +324,6 @@ class AorticArch:
         """
         if self._mesh is not None and triangle_budget is None and not options:
             return self._mesh
-        from .meshing import mesh_arch
         mesh = mesh_arch(self, triangle_budget=triangle_budget, cache_dir=cache_dir, **options)
         if triangle_budget is None and not options:
             self._mesh = mesh
@@ -385,7 +333,6 @@ class AorticArch:
     @property
     def graph(self) -> "CenterlineGraph":
         if self._graph is None:
-            from .paths import CenterlineGraph
             self._graph = CenterlineGraph(self.branches)
         return self._graph
 
@@ -424,5 +371,4 @@ class AorticArch:
 
     def save_centerlines(self, path) -> None:
         """Write the branch tree, centerlines and radii (JSON, NPZ or VTP by extension)."""
-        from .io import save_centerlines
         save_centerlines(self, path)

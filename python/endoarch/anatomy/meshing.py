@@ -26,16 +26,11 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:
-    import trimesh
-
-    from .arch import AorticArch
+from .surface import LumenMesh, is_closed_and_oriented, signed_volume
 
 #: Bump when the meshing changes so that stale cache entries are not reused.
 MESH_VERSION = 1
@@ -45,32 +40,6 @@ DEFAULT_SMOOTHING_SIGMA = 0.0  # in voxels; the distance field needs no blur
 DEFAULT_BLEND_MM = 1.0  # fillet: the wall moves out by at most blend/4 near junctions
 _PAD_VOXELS = 5
 _BAND_MM = 3.0  # the field is only needed near the wall; clipping at +-band saves work
-
-
-@dataclass
-class LumenMesh:
-    """Triangle mesh of the vessel lumen: ``vertices`` (V, 3) float64 mm, ``faces`` (F, 3)
-    int64 with counter-clockwise winding seen from outside (outward normals)."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
-
-    def __post_init__(self):
-        self.vertices = np.ascontiguousarray(self.vertices, dtype=np.float64)
-        self.faces = np.ascontiguousarray(self.faces, dtype=np.int64)
-
-    def to_trimesh(self) -> "trimesh.Trimesh":
-        import trimesh
-        return trimesh.Trimesh(self.vertices, self.faces, process=False)
-
-    def save(self, path) -> None:
-        """Write STL, OBJ or VTP (by extension)."""
-        from .io import save_mesh
-        save_mesh(self, path)
-
-    @property
-    def n_faces(self) -> int:
-        return len(self.faces)
 
 
 def default_cache_dir() -> Path:
@@ -134,27 +103,6 @@ def _distance_field_reference(branches, voxel: np.ndarray, origin: np.ndarray,
             _smooth_max(field[box], local, blend)
     np.clip(field, -_BAND_MM, _BAND_MM, out=field)
     return field
-
-
-def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Enclosed volume in mm^3, positive when the faces wind outwards."""
-    a, b, c = (vertices[faces[:, k]] for k in range(3))
-    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
-
-
-def is_closed_and_oriented(faces: np.ndarray) -> bool:
-    """True when every directed edge occurs exactly once and so does its reverse: the
-    surface is then watertight, edge-manifold and consistently wound."""
-    f = np.asarray(faces, dtype=np.int64)
-    if len(f) == 0:
-        return False
-    n = int(f.max()) + 1
-    a = f.ravel()
-    b = np.roll(f, -1, axis=1).ravel()
-    fwd = np.sort(a * n + b)
-    if np.any(fwd[1:] == fwd[:-1]):
-        return False
-    return bool(np.array_equal(fwd, np.sort(b * n + a)))
 
 
 def _is_good(vertices: np.ndarray, faces: np.ndarray) -> bool:
@@ -240,13 +188,13 @@ def build_lumen_mesh(branches, *, voxel_size=DEFAULT_VOXEL_SIZE,
     return LumenMesh(v, f)
 
 
-def _cache_key(arch: "AorticArch", options: dict) -> str:
+def _cache_key(arch, options: dict) -> str:
     blob = json.dumps({"v": MESH_VERSION, "geometry": arch.content_hash(), **options},
                       sort_keys=True, default=list)
     return hashlib.sha1(blob.encode()).hexdigest()
 
 
-def mesh_arch(arch: "AorticArch", *, triangle_budget: int | None = None, cache_dir=None,
+def mesh_arch(arch, *, triangle_budget: int | None = None, cache_dir=None,
               voxel_size=DEFAULT_VOXEL_SIZE, blend_mm: float = DEFAULT_BLEND_MM,
               smoothing_sigma: float = DEFAULT_SMOOTHING_SIGMA) -> LumenMesh:
     """Lumen mesh of an arch, read from / written to the disk cache.
