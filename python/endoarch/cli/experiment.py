@@ -42,8 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--dry-run", action="store_true", help="print each selected cell's config, run nothing")
     mode.add_argument("--collect", action="store_true", help="only rebuild table and figure from finished cells")
     mode.add_argument("--build-evalset", action="store_true",
-                      help="make the experiment's eval set with the look-ahead expert (about 20-30 s per draw "
-                           "per worker), then stop")
+                      help="make the experiment's eval set with the look-ahead expert (seconds to half a "
+                           "minute per draw per worker), then stop")
     p.add_argument("--only", nargs="+", metavar="CELL", default=None,
                    help="cells to run (names or glob patterns, e.g. 'lstm-*' ff-seeds16)")
     p.add_argument("--values", nargs="+", type=_int, metavar="V", default=None,

@@ -415,7 +415,7 @@ class Experiment:
         if not self.evalset_path.is_file():
             raise ValueError(f"{self.name}: the eval set {self.evalset_path} does not exist: make it with "
                              f"`endoarch-experiment {self.name} --build-evalset` (the look-ahead expert, "
-                             f"about 20-30 s per draw on one core) or pass --evalset PATH")
+                             f"seconds to half a minute per draw on one core) or pass --evalset PATH")
         es = as_evalset(str(self.evalset_path))
         self._evalset_len = len(es)
         if check:
@@ -618,7 +618,8 @@ class Experiment:
                  "training episodes | updates | hours | stop |",
                  "|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
-            lines.append(f"| {r['cell']} | {r['embedder']} | {r['training_set']}{' (baseline)' if r['baseline'] else ''} | "
+            base = " (baseline)" if r["baseline"] else ""
+            lines.append(f"| {r['cell']} | {r['embedder']} | {r['training_set']}{base} | "
                          f"{100 * r['success']:.1f}% ({100 * r['ci95_lo']:.1f}-{100 * r['ci95_hi']:.1f}%) | "
                          f"{r['successes']} / {r['eval_episodes']} | {r['env_steps']} | {r['train_episodes']} | "
                          f"{r['updates']} | {r['hours']:.3f} | {r['stop_reason']} |")
