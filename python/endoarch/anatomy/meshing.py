@@ -17,7 +17,7 @@ visits only the cubes near the wall. Quadric decimation (fast_simplification, op
 brings the mesh to a triangle budget; a decimated mesh that is not closed, edge-manifold
 and consistently wound is rejected for a lighter reduction, and finally for none.
 About 0.3 s for the field and marching cubes plus 0.3 s for decimation per arch at the
-default 0.7 mm voxels on one core.
+default 0.7 mm voxels on one core (``bench/geometry_timing.py`` times the stages).
 """
 
 from __future__ import annotations

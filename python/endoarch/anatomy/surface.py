@@ -75,8 +75,9 @@ def save_mesh(mesh: LumenMesh, path) -> None:
 def load_mesh(path, scale: float = 1.0) -> LumenMesh:
     """Read a triangle surface; duplicate vertices are merged and the winding made outward
     where the surface is closed (an open one is returned as it is;
-    :meth:`~endoarch.anatomy.AorticArch.from_files` refuses it). ValueError naming the file if it cannot be read, has no triangles, non-finite
-    coordinates or face indices out of range; FileNotFoundError if it is missing."""
+    :meth:`~endoarch.anatomy.AorticArch.from_files` refuses it). ValueError naming the file if
+    it cannot be read, has no triangles, non-finite coordinates or face indices out of range;
+    FileNotFoundError if it is missing."""
     import trimesh
     scale = check_scale(scale)
     path, suffix = input_file(path, MESH_SUFFIXES, "mesh")

@@ -15,15 +15,11 @@ The trials do not count as episode steps. That is the oracle's privilege, as the
 the question an eval set asks of it is whether a command sequence within the step budget reaches
 the target. It makes no claim on what a policy that sees only the observation can do.
 
-Measured (``bench/expert_reach.py`` configuration "kinematic, look-ahead": type I arches at scale
-1, one episode per arch seed 0-39, env seed = arch seed, the env's kinematic insertion, 200
-steps): 35/40 targets reached (bct 3/4, lsa 9/9, rsa 7/8, lcca 8/11, rcca 8/8), 29/40 within
-the eval sets' 143 steps; no episode ended in a simulation error (the guard kept it from
-commands that would have: 2-4 of 40 did without it); 55 s per episode on one core on average
-(3 s for a shallow lsa target, up to 220 s where the kinematic pushes of 20-30 N make every
-simulated step expensive). The scripted expert pushing through jams reaches 20/40 of the same.
-Not reached: the lcca targets of arch seeds 8, 11 and 17, the rsa of seed 2 and the bct of
-seed 34 (the tip ended 18, 70, 75, 98 and 9 mm short along the centerlines).
+How many targets it reaches, against the scripted expert alone, is measured by
+``bench/expert_reach.py`` (configuration "kinematic, look-ahead": type I arches at scale 1, one
+episode per arch seed, the env's kinematic insertion). The trials make an episode cost tens of
+seconds to minutes on one core, the most where the kinematic pushes make every simulated step
+expensive.
 """
 
 from __future__ import annotations

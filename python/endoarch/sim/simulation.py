@@ -79,8 +79,8 @@ class Simulation:
     ``contact_stiffness`` (N/m) is the penalty of the augmented Lagrangian; the multiplier update
     carries the accuracy, so a softer value mostly makes Newton cheaper.
     ``wall_curvature``: each substep expands the wall to second order (with its curvature) for
-    collision points within 1 mm of it; False keeps tangent planes only, the formulation before
-    2026-12-17 (about twice the Newton iterations in an arch; for comparison).
+    collision points within 1 mm of it; False keeps tangent planes only, for comparison (it takes
+    about twice the Newton iterations in an arch: ``bench/step_timing.py --no-wall-curvature``).
     """
 
     def __init__(self, wire_spec, vessel_mesh, insertion_point, insertion_direction, *,
