@@ -1,4 +1,4 @@
-"""Generator statistics against shared/reference/anatomy.md, determinism, scaling, errors."""
+"""Generator statistics against the paper's tables (docs/paper.md), determinism, scaling, errors."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ from endoarch.anatomy import ARCH_TYPES, AorticArch
 
 N_SEEDS = 200
 
-# Reference table (anatomy.md, "Figures to check a generator against"): mean length in mm
+# Reference table (docs/paper.md, "Figures a generator must reproduce"): mean length in mm
 # per branch and type, and mean diameters start -> end.
 REF_LENGTH = {
     "aorta": {t: 276.1 for t in ARCH_TYPES},

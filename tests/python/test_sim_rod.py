@@ -1,5 +1,6 @@
 """The rod bindings (endoarch.sim): validation figures through Python, solver agreement,
-dynamics, threads, and clear errors for bad input. Figures: shared/reference/validation_cases.md."""
+dynamics, threads, and clear errors for bad input. Figures: the validation cases of
+docs/physics.md."""
 
 import threading
 
@@ -43,7 +44,7 @@ def test_elastica_through_bindings(alpha, x, y, rot):
 
 
 def test_jtip_preset_rest_shape_and_zero_internal_force():
-    # task_and_training.md / validation case 12: arc radius 12.1 mm, 72 deg: tip length 15.205 mm,
+    # docs/paper.md's wire / validation case 12: arc radius 12.1 mm, 72 deg: tip length 15.205 mm,
     # lateral offset 8.361 mm, axial extent 11.508 mm; shaft 434.8 mm.
     spec = WireSpec.jtip_paper()
     assert spec.total_length == pytest.approx(0.45, abs=1e-5)
