@@ -21,10 +21,10 @@ environment with negative cost. So:
    the same simulation work.
 
 The overhead is then the env's time minus the bare simulation's time for the same steps
-(>= 0 up to timing noise). A busy machine preempts either side at random and only ever adds
-time, so the headline figures sum each step's fastest pass; the passes' own totals are given
-beside them ("as run"), with the overhead of each pair of passes. Steps and resets are timed
-apart. An instrumented env pass (not part of the ratio; each part's time excludes the parts
+(>= 0 up to timing noise). Both clocks are read around every step: the CPU time of the process
+(the headline: it leaves out the time spent waiting for a core, which on a busy machine is most
+of the wall time; the median pass of each side) and the wall time (each step's fastest pass,
+since waiting only adds time, and the median pass as run). Steps and resets are timed apart. An instrumented env pass (not part of the ratio; each part's time excludes the parts
 inside it) splits the step into the simulation, the tracking points, the path length along the
 centerline (the reward), the contact force sum, the wire and tip positions read, the success
 and vessel-end checks, the action's check, the observation vector, the info dict and the rest;
@@ -90,20 +90,27 @@ def record(env: AorticArchNav, actions: np.ndarray, seed: int) -> dict:
             "inserted": np.array(inserted)}
 
 
+def _clocks() -> np.ndarray:
+    """(wall, CPU time of this process) in s: the CPU time leaves out the time the process
+    waited for a core, which on a busy machine dominates the wall time."""
+    return np.array([time.perf_counter(), time.process_time()])
+
+
 def env_pass(env: AorticArchNav, actions: np.ndarray, seed: int):
+    """(steps (n, 2), resets (m, 2)) as (wall, CPU) seconds, and the positions hash."""
     env.reset(seed=seed)  # untimed: the seeded reset rebuilds the Simulation on the cached vessel
-    steps, resets = np.empty(len(actions)), []
+    steps, resets = np.empty((len(actions), 2)), []
     digest = hashlib.sha256()
     for k, a in enumerate(actions):
-        t0 = time.perf_counter()
+        t0 = _clocks()
         _, _, terminated, truncated, _ = env.step(a)
-        steps[k] = time.perf_counter() - t0
+        steps[k] = _clocks() - t0
         digest.update(np.ascontiguousarray(env.sim.wire_positions(), dtype=np.float64).tobytes())
         if terminated or truncated:
-            t0 = time.perf_counter()
+            t0 = _clocks()
             env.reset()
-            resets.append(time.perf_counter() - t0)
-    return steps, np.array(resets), digest.hexdigest()
+            resets.append(_clocks() - t0)
+    return steps, np.array(resets).reshape(-1, 2), digest.hexdigest()
 
 
 def bare_pass(env: AorticArchNav, actions: np.ndarray, seed: int, rec: dict):
@@ -111,28 +118,28 @@ def bare_pass(env: AorticArchNav, actions: np.ndarray, seed: int, rec: dict):
     sim: Simulation = env.sim
     limits = np.array([env.max_translation_speed, env.max_rotation_speed])
     duration = 1.0 / env.control_frequency
-    steps, resets = np.empty(len(actions)), []
+    steps, resets = np.empty((len(actions), 2)), []
     rotations = iter(rec["rotations"])
     sim.reset(0.0, next(rotations))  # what env.reset did already; repeated so every episode is alike
     digest = hashlib.sha256()
     for k, a in enumerate(actions):
         v, w = (a.astype(np.float64) * limits).tolist()  # the env's scaling of the command
-        t0 = time.perf_counter()
+        t0 = _clocks()
         try:
             sim.step(v, w, duration=duration)
         except SimulationError:
             pass  # the wire keeps the state of the step's start, as in the env
-        steps[k] = time.perf_counter() - t0
+        steps[k] = _clocks() - t0
         digest.update(np.ascontiguousarray(sim.wire_positions(), dtype=np.float64).tobytes())
         if k in rec["ends"]:
-            t0 = time.perf_counter()
+            t0 = _clocks()
             sim.reset(0.0, next(rotations))
-            resets.append(time.perf_counter() - t0)
-    return steps, np.array(resets), digest.hexdigest()
+            resets.append(_clocks() - t0)
+    return steps, np.array(resets).reshape(-1, 2), digest.hexdigest()
 
 
 class _Timed:
-    """Wraps an attribute (a function, method or property) so that calls add their wall time to
+    """Wraps an attribute (a function, method or property) so that calls add their CPU time to
     ``totals[label]``, less the time of wrapped calls inside them (each part counted once)."""
 
     _inner: list = []  # per active wrapped call, the time of the wrapped calls inside it
@@ -146,11 +153,11 @@ class _Timed:
 
         def timed(*args, **kwargs):
             inner.append(0.0)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             try:
                 return original(*args, **kwargs)
             finally:
-                dt = time.perf_counter() - t0
+                dt = time.process_time() - t0
                 totals[label] = totals.get(label, 0.0) + dt - inner.pop()
                 if inner:
                     inner[-1] += dt
@@ -162,8 +169,8 @@ class _Timed:
 
 
 def split_pass(actions: np.ndarray, seed: int) -> tuple[dict, float]:
-    """ms per step of each part of env.step (instrumented, so not part of the ratio), and of an
-    rgb_array frame rendered after each step (outside the step)."""
+    """CPU ms per step of each part of env.step (instrumented, so not part of the ratio), and
+    of an rgb_array frame rendered after each step (outside the step)."""
     env = make_env(render_mode="rgb_array")
     env.reset(seed=seed)
     totals: dict = {}
@@ -178,12 +185,12 @@ def split_pass(actions: np.ndarray, seed: int) -> tuple[dict, float]:
     step_total, render = 0.0, []
     try:
         for a in actions:
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             _, _, terminated, truncated, _ = env.step(a)
-            step_total += time.perf_counter() - t0
-            t0 = time.perf_counter()
+            step_total += time.process_time() - t0
+            t0 = time.process_time()
             env.render()
-            render.append(time.perf_counter() - t0)
+            render.append(time.process_time() - t0)
             if terminated or truncated:
                 kept = dict(totals)  # a reset calls some of the same functions: count steps only
                 env.reset()
@@ -225,16 +232,27 @@ def main() -> None:
                          f"({h[:16]} != {rec['hash'][:16]}): the two sides did not do the same work")
             (env_steps if side == "env" else sim_steps).append(steps)
             (env_resets if side == "env" else sim_resets).append(resets)
-        print(f"repeat {r}: env {env_steps[-1].sum():.3f} s, bare {sim_steps[-1].sum():.3f} s", file=sys.stderr)
+        print(f"repeat {r}: CPU env {env_steps[-1][:, 1].sum():.3f} s, bare {sim_steps[-1][:, 1].sum():.3f} s; "
+              f"wall env {env_steps[-1][:, 0].sum():.3f} s, bare {sim_steps[-1][:, 0].sum():.3f} s", file=sys.stderr)
 
     n = args.steps
-    # Each step's fastest pass: the machine may be busy, and being preempted only adds time, so
-    # the per-step minimum over the passes is the least disturbed figure of each side.
-    env_tot = float(np.stack(env_steps).min(axis=0).sum())
-    sim_tot = float(np.stack(sim_steps).min(axis=0).sum())
-    env_run = statistics.median(float(s.sum()) for s in env_steps)
-    sim_run = statistics.median(float(s.sum()) for s in sim_steps)
-    paired = np.median(np.stack(env_steps), axis=0) - np.median(np.stack(sim_steps), axis=0)
+    env_all, sim_all = np.stack(env_steps), np.stack(sim_steps)  # (passes, steps, wall | CPU)
+
+    def side_by_side(env_tot: float, sim_tot: float) -> dict:
+        return {"env_ms_per_step": round(env_tot / n * 1e3, 4), "sim_ms_per_step": round(sim_tot / n * 1e3, 4),
+                "overhead_ms_per_step": round((env_tot - sim_tot) / n * 1e3, 4),
+                "overhead_fraction": round(env_tot / sim_tot - 1.0, 4)}
+
+    cpu = side_by_side(statistics.median(env_all[:, :, 1].sum(axis=1)), statistics.median(sim_all[:, :, 1].sum(axis=1)))
+    cpu["overhead_fraction_per_repeat"] = [round(float(e / s - 1.0), 4) for e, s in
+                                           zip(env_all[:, :, 1].sum(axis=1), sim_all[:, :, 1].sum(axis=1))]
+    # Wall time: preemption on a busy machine only adds time, so each step's fastest pass is the
+    # least disturbed figure; the median pass's total is given as run.
+    wall_fastest = side_by_side(env_all[:, :, 0].min(axis=0).sum(), sim_all[:, :, 0].min(axis=0).sum())
+    wall_run = side_by_side(statistics.median(env_all[:, :, 0].sum(axis=1)),
+                            statistics.median(sim_all[:, :, 0].sum(axis=1)))
+    wall_run["overhead_fraction_per_repeat"] = [round(float(e / s - 1.0), 4) for e, s in
+                                                zip(env_all[:, :, 0].sum(axis=1), sim_all[:, :, 0].sum(axis=1))]
     n_resets = len(rec["ends"])
     figures = {
         "method": "bare simulation replays the env's episode boundaries and start rotations on the env's "
@@ -248,22 +266,17 @@ def main() -> None:
         "inserted_mm": {"mean": round(float(rec["inserted"].mean()), 1),
                         "max": round(float(rec["inserted"].max()), 1)},
         "positions_sha256": rec["hash"],
-        "env_steps_per_second": round(n / env_tot, 1),
-        "sim_steps_per_second": round(n / sim_tot, 1),
-        "env_ms_per_step": round(env_tot / n * 1e3, 4),
-        "sim_ms_per_step": round(sim_tot / n * 1e3, 4),
-        "overhead_ms_per_step": round((env_tot - sim_tot) / n * 1e3, 4),
-        "overhead_fraction": round(env_tot / sim_tot - 1.0, 4),
-        "as_run_env_ms_per_step": round(env_run / n * 1e3, 4),
-        "as_run_sim_ms_per_step": round(sim_run / n * 1e3, 4),
-        "as_run_overhead_fraction": round(env_run / sim_run - 1.0, 4),
-        "overhead_fraction_per_repeat": [round(float(e.sum() / s.sum() - 1.0), 4)
-                                         for e, s in zip(env_steps, sim_steps)],
-        "overhead_ms_per_step_paired_median": round(float(np.median(paired)) * 1e3, 4),
+        "clock": "CPU time of the process (time.process_time) unless named wall",
+        # CPU time per step, the median pass of each side
+        "env_steps_per_second": round(1e3 / cpu["env_ms_per_step"], 1),
+        "sim_steps_per_second": round(1e3 / cpu["sim_ms_per_step"], 1),
+        **cpu,
+        "wall_fastest_pass_per_step": wall_fastest,
+        "wall_as_run": wall_run,
     }
     if n_resets:
-        figures["env_ms_per_reset"] = round(statistics.median(float(np.median(r)) for r in env_resets) * 1e3, 4)
-        figures["sim_ms_per_reset"] = round(statistics.median(float(np.median(r)) for r in sim_resets) * 1e3, 4)
+        for key, resets in (("env_ms_per_reset", env_resets), ("sim_ms_per_reset", sim_resets)):
+            figures[key] = round(statistics.median(float(np.median(r[:, 1])) for r in resets) * 1e3, 4)
     if not args.no_split:
         split, render_ms = split_pass(actions, args.seed)
         figures["split_ms_per_step"] = split

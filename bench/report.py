@@ -97,6 +97,9 @@ def _load(d: dict) -> str:
 def _step_rows(d: dict) -> list[str]:
     return [f"| ms per control step median / p90 / p95 / max | {d['median_ms_per_step']} / {d['p90_ms_per_step']} / "
             f"{d['p95_ms_per_step']} / {d['max_ms_per_step']} |",
+            *([f"| CPU ms per control step median / p90 / max (leaves out the waits for a core) | "
+               f"{d['cpu_median_ms_per_step']} / {d['cpu_p90_ms_per_step']} / {d['cpu_max_ms_per_step']} |"]
+              if "cpu_median_ms_per_step" in d else []),
             f"| control steps per second / real-time factor | {d['steps_per_second']} / {d['real_time_factor']} |",
             f"| Newton iterations / factorisations per step | {d['newton_iterations_per_step']} / "
             f"{d['factorisations_per_step']} |",
@@ -154,30 +157,31 @@ def env(d: dict) -> list[str]:
         f"({d['episodes']} episodes; endings {', '.join(f'{k} {v}' for k, v in sorted(d['episode_endings'].items()))}"
         f"; mean inserted length {d['inserted_mm']['mean']} mm). The bare simulation replays the env's episode "
         f"boundaries and start rotations on the env's own Simulation, and every pass gave the same positions hash, "
-        f"so both sides did the same simulation work; {d['repeats']} passes per side, alternating; each step's "
-        f"fastest pass counts (a busy machine only adds time). "
+        f"so both sides did the same simulation work; {d['repeats']} passes per side, alternating. "
         f"{_prov(d)}{_load(d)}.", "",
-        "| figure | env | bare simulation |", "|---|---|---|",
-        f"| control steps per second | {d['env_steps_per_second']} | {d['sim_steps_per_second']} |",
-        f"| ms per step | {d['env_ms_per_step']:.3f} | {d['sim_ms_per_step']:.3f} |",
+        "| ms per control step | env | bare simulation | overhead |", "|---|---|---|---|",
+        f"| CPU time, median pass | {d['env_ms_per_step']:.3f} | {d['sim_ms_per_step']:.3f} | "
+        f"{d['overhead_ms_per_step']:+.3f} ({d['overhead_fraction']:+.0%}) |",
     ]
+    for key, name in (("wall_fastest_pass_per_step", "wall time, each step's fastest pass"),
+                      ("wall_as_run", "wall time, median pass as run")):
+        w = d[key]
+        lines.append(f"| {name} | {w['env_ms_per_step']:.3f} | {w['sim_ms_per_step']:.3f} | "
+                     f"{w['overhead_ms_per_step']:+.3f} ({w['overhead_fraction']:+.0%}) |")
     if "env_ms_per_reset" in d:
-        lines.append(f"| ms per reset (median) | {d['env_ms_per_reset']:.3f} | {d['sim_ms_per_reset']:.3f} |")
-    if "as_run_env_ms_per_step" in d:
-        lines.append(f"| ms per step as run (median pass) | {d['as_run_env_ms_per_step']:.3f} | "
-                     f"{d['as_run_sim_ms_per_step']:.3f} |")
+        lines.append(f"| CPU time per reset (median) | {d['env_ms_per_reset']:.3f} | {d['sim_ms_per_reset']:.3f} | |")
     per = ", ".join(f"{x:+.0%}" for x in d["overhead_fraction_per_repeat"])
-    lines += ["", f"The environment adds {d['overhead_ms_per_step']:.3f} ms per step, {d['overhead_fraction']:+.0%} "
-                  f"of the bare step (as run: per pair of passes {per}; median of the per-step differences "
-                  f"{d['overhead_ms_per_step_paired_median']:.3f} ms). Target: at most +20%."]
+    lines += ["", f"By CPU time the environment runs {d['env_steps_per_second']} steps per second against "
+                  f"{d['sim_steps_per_second']} for the bare simulation: it adds {d['overhead_ms_per_step']:.3f} ms, "
+                  f"{d['overhead_fraction']:+.0%} of the bare step (per pair of passes {per}). Target: at most +20%."]
     if "split_ms_per_step" in d:
         s = d["split_ms_per_step"]
-        lines += ["", "Where an env step goes (an instrumented pass, ms per step; not the figures above):", "",
+        lines += ["", "Where an env step goes (CPU ms per step in an instrumented pass, not the figures above):", "",
                   "| part | ms per step |", "|---|---|"]
         lines += [f"| {k.replace('_', ' ')} | {v:.3f} |" for k, v in s.items() if k != "env_step_total"]
         lines += [f"| **env step** | {s['env_step_total']:.3f} |", "",
                   f"Rendering is off in these steps (render_mode None, as in training); an rgb_array frame costs "
-                  f"{d['render_rgb_array_ms_per_frame']} ms (median)."]
+                  f"{d['render_rgb_array_ms_per_frame']} ms of CPU (median)."]
     return lines
 
 

@@ -3,8 +3,9 @@ generated aortic arch (default) or in the reference simulator's tube (--scenario
 
     python bench/step_timing.py [--scenario arch|tube] [--out bench/results/step_timing.json]
 
-Reports ms per control step (median, p90, p95, max, by the core's own step timer; the wall time
-of the Python call beside it), control steps per second, the real-time factor, Newton iterations,
+Reports ms per control step (median, p90, p95, max, by the core's own step timer; beside it the
+wall time of the Python call and the process's CPU time, which leaves out the waits for a core
+on a busy machine: median, p90, max), control steps per second, the real-time factor, Newton iterations,
 and the time split (assembly = elements + contact terms, factorisation, solve, contact detection
 = wall queries and expansions, rest = the line searches' energies, predictor and bookkeeping).
 
@@ -80,24 +81,25 @@ class Recorder:
     """Per-step statistics of the timed steps and the positions hash of every step."""
 
     def __init__(self):
-        self.totals, self.walls, self.iterations, self.factorisations = [], [], [], []
+        self.totals, self.walls, self.cpus, self.iterations, self.factorisations = [], [], [], [], []
         self.split = np.zeros(4)
         self.hash = hashlib.sha256()
         self.hashed_steps = 0
 
     def step(self, sim: Simulation, v: float, w: float, timed: bool = True) -> tuple[dict, float]:
         """One control step, hashed; its statistics are kept if `timed` (or later by `keep`)."""
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         st = sim.step(v, w)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         self.fingerprint(sim)
         if timed:
-            self.keep(st, wall)
-        return st, wall
+            self.keep(st, (wall, cpu))
+        return st, (wall, cpu)
 
-    def keep(self, st: dict, wall: float) -> None:
+    def keep(self, st: dict, clocks: tuple[float, float]) -> None:
         self.totals.append(st["seconds_total"])
-        self.walls.append(wall)
+        self.walls.append(clocks[0])
+        self.cpus.append(clocks[1])
         self.iterations.append(st["newton_iterations"])
         self.factorisations.append(st["factorisations"])
         self.split += [st["seconds_assembly"], st["seconds_factor"], st["seconds_solve"],
@@ -118,6 +120,10 @@ class Recorder:
             "p95_ms_per_step": ms(np.percentile(totals, 95)),
             "max_ms_per_step": ms(totals.max()),
             "wall_median_ms_per_step": ms(np.median(self.walls)),
+            # CPU time of the process: leaves out the waits for a core on a busy machine
+            "cpu_median_ms_per_step": ms(np.median(self.cpus)),
+            "cpu_p90_ms_per_step": ms(np.percentile(self.cpus, 90)),
+            "cpu_max_ms_per_step": ms(np.max(self.cpus)),
             "steps_per_second": round(len(totals) / total, 1),
             "real_time_factor": round(len(totals) * CONTROL_PERIOD / total, 1),
             "newton_iterations_per_step": round(float(np.mean(self.iterations)), 2),
@@ -165,9 +171,9 @@ def tube_insertion(sim: Simulation, rec: Recorder, lo: float, hi: float) -> tupl
         start = sim.inserted_length
         if start + 0.5 * advance > hi:  # the next step's middle would lie beyond the window
             break
-        st, wall = rec.step(sim, TUBE_SPEED, 0.0, timed=False)
+        st, clocks = rec.step(sim, TUBE_SPEED, 0.0, timed=False)
         if lo <= 0.5 * (start + sim.inserted_length) <= hi:
-            rec.keep(st, wall)
+            rec.keep(st, clocks)
             first = start if first is None else first
             last = sim.inserted_length
     if first is None:
@@ -188,7 +194,7 @@ def run_tube(sim: Simulation, args) -> dict:
         if rec_window != window:
             raise SystemExit(f"a fresh insertion timed the window {rec_window}, the first {window}")
         hashes.append(rec.hash.hexdigest())
-        for name in ("totals", "walls", "iterations", "factorisations"):
+        for name in ("totals", "walls", "cpus", "iterations", "factorisations"):
             getattr(pooled, name).extend(getattr(rec, name))
         pooled.split += rec.split
         per_repeat.append(round(float(np.median(pooled.totals[n0:])) * 1e3, 3))
