@@ -1,6 +1,6 @@
 """What the environment adds to the simulation step, measured on identical simulation work.
 
-    python bench/env_timing.py [--steps 600] [--repeats 5] [--seed 0] [--out bench/results/env_timing.json]
+    python bench/env_timing.py [--steps 600] [--repeats 3] [--seed 0] [--out bench/results/env_timing.json]
 
 One type I arch (seed 0), eval-mode episodes (up to 450 steps), kinematic insertion (the env's
 defaults), a fixed sequence of random commands biased forward so that the wire goes deep.
@@ -210,7 +210,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                  epilog="See the module docstring (python -m pydoc bench/env_timing.py) for the method.")
     ap.add_argument("--steps", type=int, default=600, help="control steps per pass (default 600)")
-    ap.add_argument("--repeats", type=int, default=5, help="timed passes per side, alternating env and bare (default 5)")
+    ap.add_argument("--repeats", type=int, default=3, help="timed passes per side, alternating env and bare (default 3)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the env's first reset and of the commands")
     ap.add_argument("--no-split", action="store_true", help="skip the instrumented pass that splits the env step")
     ap.add_argument("--out", default=None, help="JSON output (default bench/results/env_timing.json)")
