@@ -1,7 +1,9 @@
 """endoarch: autonomous endovascular guidewire navigation.
 
-Layers (data flow): anatomy (aortic arch generator, millimetres) -> sim (C++ beam FEM
-guidewire core, SI units inside, exposed in SI) -> envs -> rl.
+Layers, in the order of the data flow, each importing only those before it (checked by the
+import contract in pyproject.toml): anatomy (aortic arch generator, millimetres) -> sim (the
+C++ beam FE guidewire core, SI inside, millimetres at its Python face) -> envs (the Gymnasium
+task) -> control (scripted experts) -> rl (recurrent SAC) -> cli. See docs/architecture.md.
 """
 
 __version__ = "0.1.0"

@@ -181,7 +181,7 @@ class AorticArch:
     def generate(cls, arch_type: str, seed: int, width_scale: float = 1.0,
                  height_scale: float = 1.0, diameter_scale: float = 1.0,
                  rotation=None) -> "AorticArch":
-        """Draw an arch from the reference tables (shared/reference/anatomy.md).
+        """Draw an arch from the generator's tables (arch_types.py; sources in docs/paper.md).
 
         ``arch_type``: I, II, IV, Va, Vb, VI, VII, or V (the seed's generator picks Va or Vb
         with probability 1/2 as its very first draw, so "V" with seed s is not "Va" with

@@ -1,4 +1,4 @@
-"""The aortic arch generator's parameter tables, as data (shared/reference/anatomy.md).
+"""The aortic arch generator's parameter tables, as data (their sources: docs/paper.md).
 
 Every length is in millimetres. Nothing here draws random numbers: :mod:`.arch` walks these
 tables in a fixed order with one ``numpy.random.Generator``.
