@@ -1,5 +1,5 @@
-// Wire-wall contact and friction against closed-form answers (shared/reference/
-// validation_cases.md cases 7, 8, 9).
+// Wire-wall contact and friction against closed-form answers (the validation cases of
+// docs/physics.md: 7, 8, 9).
 #include "endoarch/integrator.hpp"
 
 #include <gtest/gtest.h>

@@ -1,5 +1,5 @@
-// Static validation of the rod against closed-form answers (shared/reference/validation_cases.md,
-// cases 1, 2, 3, 4, 6 and 11) and the block-tridiagonal vs CHOLMOD cross-check.
+// Static validation of the rod against closed-form answers (the validation cases of
+// docs/physics.md: 1, 2, 3, 4, 6 and 11) and the block-tridiagonal vs CHOLMOD cross-check.
 #include "endoarch/integrator.hpp"
 
 #include <gtest/gtest.h>
@@ -12,7 +12,7 @@ using namespace endoarch;
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-// Sample wire (validation_cases.md): r = 0.445 mm, E = 60 GPa, nu = 0.33.
+// Sample wire (docs/physics.md, Validation): r = 0.445 mm, E = 60 GPa, nu = 0.33.
 const double kEI = 60e9 * 0.25 * kPi * std::pow(0.445e-3, 4);  // 1.8479e-3 N m^2
 const double kGJ = 60e9 / (2 * 1.33) * 0.5 * kPi * std::pow(0.445e-3, 4);
 
@@ -29,7 +29,7 @@ double tip_angle_z(const RodSystem& rod) {
 }  // namespace
 
 TEST(RodStatics, SampleWireStiffnessMatchesReferenceFigures) {
-  // validation_cases.md: EI = 1.8479e-3, GJ = 1.3894e-3, EA = 3.733e4 N, rho A = 4.0126e-3 kg/m
+  // docs/physics.md, Validation: EI = 1.8479e-3, GJ = 1.3894e-3, EA = 3.733e4 N, rho A = 4.0126e-3 kg/m
   const SectionStiffness k = section_stiffness(WireSpec::straight_sample(1.0).sections[0]);
   EXPECT_NEAR(k.c_kappa(1), 1.8479e-3, 1e-7);
   EXPECT_NEAR(k.c_kappa(0), 1.3894e-3, 1e-7);

@@ -60,10 +60,10 @@ struct WireSpec {
   // Throws std::invalid_argument naming the offending section and field.
   void validate() const;
 
-  // The paper's 0.035" J-tip guidewire (shared/reference/task_and_training.md): 450 mm, straight
-  // shaft (0.89 mm diameter, 80 GPa) and a 15.2 mm tip arc of radius 12.1 mm bending 72 degrees
-  // (0.70 mm diameter, 17 GPa). Nitinol density 6450 kg/m^3 and Poisson ratio 0.33 instead of the
-  // reference's inconsistent values (see task_and_training.md).
+  // The paper's 0.035" J-tip guidewire (docs/paper.md): 450 mm, straight shaft (0.89 mm
+  // diameter, 80 GPa) and a 15.2 mm tip arc of radius 12.1 mm bending 72 degrees (0.70 mm
+  // diameter, 17 GPa). Nitinol density 6450 kg/m^3 and Poisson ratio 0.33 instead of the
+  // reference scene's inconsistent values.
   static WireSpec jtip_paper();
   // The validation cases' sample wire: one straight section, r = 0.445 mm, E = 60 GPa.
   static WireSpec straight_sample(double length);
