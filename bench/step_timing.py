@@ -248,7 +248,7 @@ def main() -> None:
     parser.add_argument("--max-insertion-force", type=float, default=2.0,
                         help="N (Simulation option, default 2); 0 = kinematic insertion, the environment's default")
     parser.add_argument("--no-wall-curvature", action="store_true",
-                        help="tangent planes only (the wall expansion before the curvature term)")
+                        help="tangent planes only (the wall expansion without its curvature term)")
     parser.add_argument("--field", choices=("lazy", "eager"), default="lazy",
                         help="distance field: bricks built on first read (the default; their builds fall in "
                              "the timed steps of the arch and the tube's first insertion) or all up front")

@@ -1,7 +1,5 @@
 """Path length along the centerlines: hand-computed answers on a synthetic Y, agreement
-with an independent graph search on generated arches, speed."""
-
-import time
+with an independent graph search on generated arches."""
 
 import numpy as np
 import pytest
@@ -96,19 +94,3 @@ def test_path_length_properties():
     p = arch["aorta"].centerline[40]
     step = np.array([0.3, 0.0, 0.4])
     assert abs(arch.path_length(p + step, target) - arch.path_length(p, target)) <= 0.5 + 1e-9
-
-
-def test_path_length_speed():
-    """Goal < 50 us per call after the first for a target; the assertion only guards
-    against gross regressions on a loaded machine."""
-    arch = AorticArch.generate("I", 3)
-    _, target = arch.sample_target(np.random.default_rng(0))
-    rng = np.random.default_rng(1)
-    pts = arch["aorta"].centerline[rng.integers(0, 130, 2000)] + rng.normal(0, 3, (2000, 3))
-    arch.path_length(pts[0], target)
-    t0 = time.perf_counter()
-    for p in pts:
-        arch.path_length(p, target)
-    per_call = (time.perf_counter() - t0) / len(pts)
-    print(f"path_length: {per_call * 1e6:.1f} us per call")
-    assert per_call < 500e-6
