@@ -5,7 +5,8 @@ random_actions)`` and ``collect(timeout) -> list[Episode]``. :class:`InlineSourc
 environment in the learner's process (bitwise reproducible: used by tests and
 ``num_workers=0``); :class:`ProcessSource` runs ``num_workers`` processes, each with its own
 environment, which pick up the newest weights at every episode start and send back whole
-episodes. A Ray backend would be another EpisodeSource (actors instead of processes).
+episodes. :class:`~endoarch.rl.ray_backend.RaySource` (``backend="ray"``) is another, with Ray
+actors instead of processes, on this machine or a cluster.
 
 Seeding: worker ``k`` seeds its environment (first reset), its action sampling and torch with
 ``seed * 1000 + 7919 * generation + k + 1`` (``generation`` counts resumes). Episode arrival

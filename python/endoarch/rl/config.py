@@ -118,7 +118,18 @@ class TrainConfig:
 
     # ---------------------------------------------------------------- system
     num_workers: int = 1
-    """Exploration worker processes (0: explore inline in the learner process)."""
+    """Exploration worker processes (0: explore inline in the learner process), or Ray actors
+    with backend="ray"."""
+    backend: str = "process"
+    """Where exploration runs: "process" (num_workers processes on this machine; 0 workers =
+    inline), "inline" (one environment in the learner process; num_workers is not used) or "ray"
+    (num_workers Ray actors on this machine or a cluster, see ray_address; the evaluations
+    during training are spread over Ray actors too; needs ``pip install 'endoarch[ray]'``, see
+    docs/distributed.md)."""
+    ray_address: str | None = None
+    """The Ray cluster of backend="ray" (unused otherwise): None starts a local Ray on this
+    machine with num_workers CPUs; "auto" joins the cluster that `ray start` joined on this
+    machine; "ray://HOST:PORT" (Ray Client) or "HOST:PORT" (the head node's GCS) a remote one."""
     torch_threads: int = 1
     """Torch intra-op threads per process (1 suits small machines: one process per core)."""
     weight_sync_every: int = 50
@@ -240,6 +251,13 @@ class TrainConfig:
             elif lo < train_hi and train_lo < hi:
                 raise ValueError(f"eval_seed_range {self.eval_seed_range} overlaps the training seed range "
                                  f"[{train_lo}, {train_hi})")
+        if self.backend not in ("process", "inline", "ray"):
+            raise ValueError(f"backend must be 'process', 'inline' or 'ray', got {self.backend!r}")
+        if self.backend == "ray" and self.num_workers < 1:
+            raise ValueError("backend='ray' explores in num_workers Ray actors: num_workers must be >= 1, "
+                             f"got {self.num_workers}")
+        from .ray_backend import parse_address  # checks the form only: Ray itself is not imported
+        parse_address(self.ray_address)
         if not float(self.max_insertion_force) >= 0:
             raise ValueError(f"max_insertion_force must be >= 0 (0 = kinematic), got {self.max_insertion_force!r}")
         return self

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
+import time
 import traceback
 from collections import defaultdict
 from typing import Callable
@@ -55,41 +56,64 @@ class ForwardController:
         return np.array([1.0, 0.0], dtype=np.float32)
 
 
-def evaluate(make_controller: Callable, env_kwargs: dict, n: int, *, eval_seed: int = 1_000_000,
-             evalset: str | None = None, record: bool = False, cache_size: int = 8,
-             progress=None) -> tuple[dict, list[dict]]:
-    """Run ``n`` fixed episodes; returns (summary, per-episode records)."""
-    env = eval_env(env_kwargs, evalset, cache_size)
+def eval_episode(env, make_controller: Callable, i: int, *, eval_seed: int = 1_000_000,
+                 evalset: str | None = None, record: bool = False) -> dict:
+    """Fixed episode ``i`` (eval-set entry ``i``, or the reset seeded ``eval_seed + i``): its
+    record. Deterministic given ``i``: the same in any process, after any other episodes."""
     base = env.unwrapped
+    if evalset is not None:
+        obs, info = env.reset(options={"evalset_index": i})
+    else:
+        obs, info = env.reset(seed=eval_seed + i)
+    ctrl = make_controller(env)
+    ctrl.reset()
+    tips = [base._frame.project(base.sim.tip_position)] if record else None
+    ret = 0.0
+    while True:
+        obs, r, terminated, truncated, info = env.step(ctrl.act(obs))
+        ret += r
+        if record:
+            tips.append(base._frame.project(base.sim.tip_position))
+        if terminated or truncated:
+            break
+    rec = {"index": i, "success": bool(info["success"]), "return": ret, "steps": info["steps"],
+           "average_translation_speed": info["average_translation_speed"],
+           "trajectory_length": info["trajectory_length"], "path_ratio": info["path_ratio"],
+           "max_contact_force": info["max_contact_force"],
+           "mean_contact_force": info["mean_contact_force"], "geometry_id": info["geometry_id"],
+           "target_branch": info["target_branch"], "sim_error": info.get("sim_error")}
+    if record:
+        rec["tip_2d"] = np.asarray(tips)
+        rec["target_2d"] = base._target_2d.copy()
+        rec["arch"] = base.arch
+        rec["frame"] = base._frame
+    return rec
+
+
+def records_episode(record: bool | int, i: int) -> bool:
+    """Whether episode ``i`` keeps its trajectory: ``record`` True (all), False / 0 (none) or a
+    number k (the first k episodes)."""
+    return bool(record) if isinstance(record, bool) else i < int(record)
+
+
+def evaluate(make_controller: Callable, env_kwargs: dict, n: int, *, eval_seed: int = 1_000_000,
+             evalset: str | None = None, record: bool | int = False, cache_size: int = 8,
+             progress=None, backend=None) -> tuple[dict, list[dict]]:
+    """Run ``n`` fixed episodes; returns (summary, per-episode records in index order).
+
+    ``record``: keep tip trajectories (and the arch) of all episodes (True) or of the first k
+    (a number). ``backend``: None runs the episodes here, one after the other; a
+    :class:`~endoarch.rl.ray_backend.RayEvaluator` spreads them over its Ray actors
+    (``make_controller`` must then pickle); the records are the same either way."""
+    if backend is not None:
+        records = backend.map(make_controller, env_kwargs, n, eval_seed=eval_seed, evalset=evalset,
+                              record=record, cache_size=cache_size, progress=progress)
+        return summarize(records), records
+    env = eval_env(env_kwargs, evalset, cache_size)
     records = []
     for i in range(n):
-        if evalset is not None:
-            obs, info = env.reset(options={"evalset_index": i})
-        else:
-            obs, info = env.reset(seed=eval_seed + i)
-        ctrl = make_controller(env)
-        ctrl.reset()
-        tips = [base._frame.project(base.sim.tip_position)] if record else None
-        ret = 0.0
-        while True:
-            obs, r, terminated, truncated, info = env.step(ctrl.act(obs))
-            ret += r
-            if record:
-                tips.append(base._frame.project(base.sim.tip_position))
-            if terminated or truncated:
-                break
-        rec = {"index": i, "success": bool(info["success"]), "return": ret, "steps": info["steps"],
-               "average_translation_speed": info["average_translation_speed"],
-               "trajectory_length": info["trajectory_length"], "path_ratio": info["path_ratio"],
-               "max_contact_force": info["max_contact_force"],
-               "mean_contact_force": info["mean_contact_force"], "geometry_id": info["geometry_id"],
-               "target_branch": info["target_branch"], "sim_error": info.get("sim_error")}
-        if record:
-            rec["tip_2d"] = np.asarray(tips)
-            rec["target_2d"] = base._target_2d.copy()
-            rec["arch"] = base.arch
-            rec["frame"] = base._frame
-        records.append(rec)
+        records.append(eval_episode(env, make_controller, i, eval_seed=eval_seed, evalset=evalset,
+                                    record=records_episode(record, i)))
         if progress is not None:
             progress(i + 1, n)
     return summarize(records), records
@@ -196,6 +220,26 @@ def _evaluator_main(settings, env_kwargs: dict, n: int, eval_seed: int, evalset,
             results.put((meta, weights, None, traceback.format_exc()))
 
 
+class PolicyFactory:
+    """``make_controller`` for actor weights (as ``SAC.actor_weights()`` gives them) that pickles
+    small, to evaluation actors: the network is built once per process, a deterministic
+    :class:`~endoarch.rl.sac.Policy` on it per episode."""
+
+    def __init__(self, settings, weights: dict):
+        self.settings, self.weights = settings, weights
+        self._actor = None
+
+    def __getstate__(self):
+        return {"settings": self.settings, "weights": self.weights, "_actor": None}
+
+    def __call__(self, env):
+        from .sac import ActorModel, Policy, load_actor_weights
+        if self._actor is None:
+            self._actor = ActorModel(self.settings)
+            load_actor_weights(self._actor, self.weights)
+        return Policy(self._actor, deterministic=True)
+
+
 class BackgroundEvaluator:
     """Evaluates snapshots of the policy in a process of its own while training goes on.
 
@@ -203,27 +247,58 @@ class BackgroundEvaluator:
     gives them) unless one is running (returns False then: the learner does not queue them up);
     ``poll(timeout)`` returns ``(meta, weights, summary)`` of a finished one or None. The fixed
     episodes and their results are those of :func:`evaluate` in the learner (deterministic per
-    episode), only later.
+    episode), only later. With ``backend`` (a :class:`~endoarch.rl.ray_backend.RayEvaluator`,
+    which the caller owns and closes) the episodes are spread over its Ray actors instead of
+    one process.
     """
 
     def __init__(self, settings, env_kwargs: dict, n: int, *, eval_seed: int = 1_000_000,
-                 evalset: str | None = None, cache_size: int = 8):
+                 evalset: str | None = None, cache_size: int = 8, backend=None):
+        self.busy = False
+        self.backend, self.proc = backend, None
+        if backend is not None:
+            self.settings, self.job = settings, dict(env_kwargs=env_kwargs, n=n, eval_seed=eval_seed,
+                                                     evalset=evalset, cache_size=cache_size)
+            self.running = None  # (meta, weights, RayEvaluation)
+            return
         ctx = mp.get_context("spawn")
         self.jobs, self.results = ctx.Queue(), ctx.Queue()
         self.proc = ctx.Process(target=_evaluator_main, name="endoarch-evaluator", daemon=True,
                                 args=(settings, env_kwargs, n, eval_seed, evalset, cache_size,
                                       self.jobs, self.results))
         self.proc.start()
-        self.busy = False
 
     def submit(self, meta: dict, weights: dict) -> bool:
         if self.busy:
             return False
-        self.jobs.put((meta, weights))
+        if self.backend is not None:
+            j = self.job
+            run = self.backend.start(PolicyFactory(self.settings, weights), j["env_kwargs"], j["n"],
+                                     eval_seed=j["eval_seed"], evalset=j["evalset"], cache_size=j["cache_size"])
+            self.running = (meta, weights, run)
+        else:
+            self.jobs.put((meta, weights))
         self.busy = True
         return True
 
+    def _poll_backend(self, timeout: float):
+        if self.running is None:
+            time.sleep(max(0.0, timeout))
+            return None
+        meta, weights, run = self.running
+        try:
+            records = run.poll(timeout)
+        except RuntimeError as e:
+            self.running, self.busy = None, False
+            raise RuntimeError(f"background evaluation failed:\n{e}") from None
+        if records is None:
+            return None
+        self.running, self.busy = None, False
+        return meta, weights, summarize(records)
+
     def poll(self, timeout: float = 0.0):
+        if self.backend is not None:
+            return self._poll_backend(timeout)
         try:
             meta, weights, summary, error = self.results.get(timeout=timeout) if timeout > 0 else \
                 self.results.get_nowait()
@@ -237,6 +312,9 @@ class BackgroundEvaluator:
         return meta, weights, summary
 
     def close(self) -> None:
+        if self.backend is not None:
+            self.running, self.busy = None, False  # the backend (its actors) is the caller's
+            return
         self.jobs.put(None)
         self.proc.join(timeout=5)
         if self.proc.is_alive():

@@ -152,6 +152,7 @@ class Trainer:
         self.best_success = -1.0
         self.evals: list[dict] = []
         self.sim_errors = 0
+        self.eval_backend = None  # Ray actors that evaluations are spread over (backend="ray")
 
     # ------------------------------------------------------------------ checkpoints
     def save(self) -> None:
@@ -256,7 +257,7 @@ class Trainer:
         actor.load_state_dict(self.sac.actor.state_dict())
         summary, _ = evaluate(lambda env: Policy(actor, deterministic=True), cfg.eval_env_kwargs(),
                               cfg.eval_episodes, eval_seed=cfg.eval_seed, evalset=cfg.evalset,
-                              cache_size=cfg.geometry_cache_size)
+                              cache_size=cfg.geometry_cache_size, backend=self.eval_backend)
         return self._record_eval(summary, self._eval_meta(), self.sac.actor_weights())
 
     def _eval_meta(self) -> dict:
@@ -325,7 +326,15 @@ class Trainer:
         self.recent_ratio: deque = deque(maxlen=100)
         self.last_losses: dict = {}
         env_kwargs = cfg.env_kwargs()
-        if cfg.num_workers == 0:
+        if cfg.backend == "ray":
+            from .ray_backend import RayEvaluator, RaySource
+            source = RaySource(env_kwargs, self.settings, cfg.seed, cfg.num_workers, cfg.exploration_noise,
+                               cfg.geometry_cache_size, cfg.torch_threads, self.generation,
+                               address=cfg.ray_address)
+            # 0 CPUs: the exploration actors hold the cluster's; evaluations are short bursts beside them
+            self.eval_backend = RayEvaluator(cfg.num_workers, address=cfg.ray_address, num_cpus=0,
+                                             torch_threads=cfg.torch_threads)
+        elif cfg.num_workers == 0 or cfg.backend == "inline":
             source = InlineSource(env_kwargs, self.settings, cfg.seed, cfg.exploration_noise,
                                   cfg.geometry_cache_size, self.generation)
         else:
@@ -336,7 +345,8 @@ class Trainer:
         if cfg.eval_in_background:
             self.evaluator = BackgroundEvaluator(self.settings, cfg.eval_env_kwargs(), cfg.eval_episodes,
                                                  eval_seed=cfg.eval_seed, evalset=cfg.evalset,
-                                                 cache_size=cfg.geometry_cache_size)
+                                                 cache_size=cfg.geometry_cache_size,
+                                                 backend=self.eval_backend)
         bar = None
         if self.show_progress:
             from tqdm import tqdm
@@ -421,6 +431,8 @@ class Trainer:
                 self.evaluator.close()
         if not self.evals or self.evals[-1]["env_steps"] != self.env_steps:
             self.evaluate()
+        if self.eval_backend is not None:
+            self.eval_backend.close()
         self.save()
         prov = provenance()
         summary = {"run_dir": str(self.run_dir), "commit": prov["commit"], "provenance": prov, "stop_reason": stop_reason, "env_steps": self.env_steps,
