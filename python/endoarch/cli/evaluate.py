@@ -3,16 +3,20 @@
     endoarch-eval runs/quick-.../best.pt                      # the run's own evaluation episodes
     endoarch-eval best.pt --evalset evalset.json --baselines random expert lookahead
     endoarch-eval best.pt --episodes 200 --eval-max-steps 450 --out results/
+    endoarch-eval best.pt --backend ray --workers 8 --ray-address auto   # spread over a Ray cluster
 
 Prints a results table (overall and per target branch, like the paper's patient result),
 writes ``results.json`` and ``trajectories.png`` (example tip trajectories in the LAO view,
-like the paper's Fig. 6) into ``--out`` (default: the checkpoint's directory).
+like the paper's Fig. 6) into ``--out`` (default: the checkpoint's directory). With ``--backend
+ray`` the episodes are spread over Ray actors (``pip install 'endoarch[ray]'``); every episode is
+deterministic, so the results are those of the serial run.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -43,6 +47,14 @@ def main(argv=None) -> int:
                         "the eval sets' selector, ~30 s per episode)")
     p.add_argument("--out", default=None, help="output directory (default: next to the checkpoint)")
     p.add_argument("--trajectories", type=int, default=6, help="example trajectories in the PNG")
+    p.add_argument("--backend", choices=["serial", "ray"], default="serial",
+                   help="serial: the episodes one after the other in this process; ray: spread over "
+                        "--workers Ray actors")
+    p.add_argument("--workers", type=int, default=None,
+                   help="Ray actors with --backend ray (default: this machine's cores)")
+    p.add_argument("--ray-address", default=None,
+                   help="the Ray cluster with --backend ray: unset starts a local Ray; 'auto' joins the "
+                        "cluster `ray start` joined here; ray://HOST:PORT or HOST:PORT a remote one")
     args = p.parse_args(argv)
 
     from endoarch.rl import load_policy
@@ -67,6 +79,19 @@ def main(argv=None) -> int:
             n = cfg.eval_episodes
     out = Path(args.out) if args.out else (ckpt if ckpt.is_dir() else ckpt.parent)
     out.mkdir(parents=True, exist_ok=True)
+    backend = None
+    if args.backend == "ray":
+        from endoarch.rl.ray_backend import RayEvaluator, parse_address
+        workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+        try:
+            if workers < 1:
+                raise ValueError(f"--workers must be >= 1, got {workers}")
+            parse_address(args.ray_address)
+            backend = RayEvaluator(workers, address=args.ray_address)
+            backend.connect()  # a missing Ray or an unreachable cluster is reported here
+        except ValueError as e:
+            print(f"endoarch-eval: error: {e}", file=sys.stderr)
+            return 2
 
     from tqdm import tqdm
     controllers = {"sac-" + cfg.embedder: lambda env: policy}
@@ -79,14 +104,20 @@ def main(argv=None) -> int:
     if "lookahead" in args.baselines:
         controllers["lookahead"] = _expert_factory("LookaheadExpert")
     results, examples = {}, None
-    for name, factory in controllers.items():
-        bar = tqdm(total=n, desc=name, unit="ep")
-        summary, records = evaluate(factory, env_kwargs, n, eval_seed=cfg.eval_seed, evalset=args.evalset,
-                                    record=examples is None, progress=lambda i, k: bar.update(1))
-        bar.close()
-        results[name] = summary
-        if examples is None:
-            examples = records
+    try:
+        for name, factory in controllers.items():
+            bar = tqdm(total=n, desc=name, unit="ep")
+            # trajectories of the first episodes only: those the PNG shows
+            summary, records = evaluate(factory, env_kwargs, n, eval_seed=cfg.eval_seed, evalset=args.evalset,
+                                        record=args.trajectories if examples is None else False,
+                                        progress=lambda i, k: bar.update(1), backend=backend)
+            bar.close()
+            results[name] = summary
+            if examples is None:
+                examples = records
+    finally:
+        if backend is not None:
+            backend.close()
     print(format_table(results))
     (out / "results.json").write_text(json.dumps({"checkpoint": str(ckpt), "evalset": args.evalset,
                                                   "episodes": n, "results": results}, indent=2))
