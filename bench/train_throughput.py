@@ -2,6 +2,7 @@
 and gradient updates/s (the learner alone, then both at once), with the cpu-<embedder> presets.
 
     python bench/train_throughput.py [--seconds 15] [--workers 2] [--embedders lstm ff none]
+    python bench/train_throughput.py --embedders lstm --backend process ray --workers 1 2
 
 Targets on a 2-core machine with cpu-lstm: >= 500 exploration steps/s in total and >= 25
 updates/s (batch 32 sequences) so that the paper's 1 update per 20 steps keeps pace.
@@ -9,7 +10,10 @@ updates/s (batch 32 sequences) so that the paper's 1 update per 20 steps keeps p
 Exploration runs the untrained policy (stochastic SAC actions) in a type I arch (seed 0, scale
 1; the geometry is built before timing starts), so the wire's motion is that of near-random
 commands. The learner is timed on a replay of synthetic 150-step episodes (update cost does not
-depend on the data). Ends with one JSON line of the figures.
+depend on the data). ``--backend process ray`` times exploration with worker processes and with
+Ray actors (a local Ray started once for the whole bench), side by side at each ``--workers``
+count (the issue's target: Ray within 10% of the processes). Ends with one JSON line of the
+figures.
 """
 
 from __future__ import annotations
@@ -48,9 +52,14 @@ def time_updates(sac: SAC, cfg, rep, seconds: float, rng) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def time_exploration(cfg, sac: SAC, workers: int, seconds: float, learner=None) -> tuple[float, float]:
+def time_exploration(cfg, sac: SAC, workers: int, seconds: float, learner=None,
+                     backend: str = "process") -> tuple[float, float]:
     """(exploration steps/s, learner updates/s while exploring or 0)."""
-    src = ProcessSource(cfg.env_kwargs(), SACSettings.from_config(cfg), seed=1, num_workers=workers)
+    if backend == "ray":
+        from endoarch.rl.ray_backend import RaySource
+        src = RaySource(cfg.env_kwargs(), SACSettings.from_config(cfg), seed=1, num_workers=workers)
+    else:
+        src = ProcessSource(cfg.env_kwargs(), SACSettings.from_config(cfg), seed=1, num_workers=workers)
     try:
         src.broadcast(sac.actor_weights(), 1, False)
         warm = set()
@@ -76,30 +85,48 @@ def time_exploration(cfg, sac: SAC, workers: int, seconds: float, learner=None) 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seconds", type=float, default=15.0)
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 2)
+    p.add_argument("--workers", type=int, nargs="+", default=[os.cpu_count() or 2],
+                   help="worker counts to time exploration at (the last one also beside the learner)")
     p.add_argument("--embedders", nargs="+", default=["lstm", "ff", "none"])
+    p.add_argument("--backend", nargs="+", choices=["process", "ray"], default=["process"],
+                   help="exploration backends, timed side by side at each worker count")
     args = p.parse_args()
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
     rep = synthetic_replay()
-    results = {"cpus": os.cpu_count(), "workers": args.workers}
+    workers = args.workers[-1]
+    results = {"cpus": os.cpu_count(), "workers": workers, "backends": args.backend}
+    if "ray" in args.backend:  # one local Ray for all the measurements (its start is not timed)
+        from endoarch.rl.ray_backend import connect
+        connect(None, max(args.workers))
     for emb in args.embedders:
         cfg = apply_overrides(preset(f"cpu-{emb}"), ENV)
         torch.manual_seed(0)
         sac = SAC(SACSettings.from_config(cfg))
         ups = time_updates(sac, cfg, rep, args.seconds, rng)
-        sps, _ = time_exploration(cfg, sac, args.workers, args.seconds)
+        explore = {}
+        for w in args.workers:
+            for backend in args.backend:
+                explore[f"{backend}-{w}"] = round(time_exploration(cfg, sac, w, args.seconds, backend=backend)[0], 1)
+                print(f"cpu-{emb:<5} {backend:<7} {w} workers {explore[f'{backend}-{w}']:6.0f} steps/s", flush=True)
+        sps = explore[f"{args.backend[0]}-{workers}"]
         both_sps, both_ups = time_exploration(
-            cfg, sac, max(1, args.workers - 1), args.seconds,
+            cfg, sac, max(1, workers - 1), args.seconds, backend=args.backend[0],
             learner=lambda: sac.update(rep.sample(rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in)))
-        r = {"preset": f"cpu-{emb}", "updates_per_s": round(ups, 1), "explore_steps_per_s": round(sps, 1),
+        r = {"preset": f"cpu-{emb}", "updates_per_s": round(ups, 1), "explore_steps_per_s": sps,
+             "explore_steps_per_s_by_backend_workers": explore,
              "concurrent_explore_steps_per_s": round(both_sps, 1), "concurrent_updates_per_s": round(both_ups, 1),
              "batch": cfg.batch_size, "window": cfg.window, "burn_in": cfg.burn_in,
              "embed_dim": cfg.embed_dim, "hidden": cfg.hidden}
         results[emb] = r
-        print(f"cpu-{emb:<5} learner alone {ups:6.1f} updates/s | {args.workers} workers {sps:6.0f} steps/s | "
-              f"{max(1, args.workers - 1)} worker + learner: {both_sps:6.0f} steps/s, {both_ups:5.1f} updates/s",
+        print(f"cpu-{emb:<5} learner alone {ups:6.1f} updates/s | {workers} workers {sps:6.0f} steps/s | "
+              f"{max(1, workers - 1)} worker + learner: {both_sps:6.0f} steps/s, {both_ups:5.1f} updates/s",
               flush=True)
+        for w in args.workers:
+            if {"process", "ray"} <= set(args.backend):
+                ratio = explore[f"ray-{w}"] / max(explore[f"process-{w}"], 1e-9)
+                print(f"cpu-{emb:<5} {w} workers: ray / process = {ratio:.3f} "
+                      f"(target >= 0.9: {'met' if ratio >= 0.9 else 'NOT met'})", flush=True)
     lstm = results.get("lstm")
     if lstm:
         print(f"targets (cpu-lstm): >= 500 steps/s: {'met' if lstm['explore_steps_per_s'] >= 500 else 'NOT met'}; "
