@@ -92,6 +92,7 @@ def test_full_variation_presets_train_and_evaluate_on_held_out_arches(tmp_path, 
     # the summary says which code and machine made it (this test runs from a git checkout)
     from endoarch.provenance import git_commit
     assert s["commit"] == s["provenance"]["commit"] == (git_commit() or "unknown")
+    assert s["eval_episodes"] == s["final_eval"]["eval_episodes"] == cfg.eval_episodes
     assert s["provenance"]["cores"] == os.cpu_count()
     trained = {r["geometry_id"] for r in _rows(run / "episodes.csv")}
     seeds = {int(g.split("-s")[1].split("-")[0]) for g in trained}

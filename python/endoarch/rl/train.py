@@ -435,9 +435,10 @@ class Trainer:
             self.eval_backend.close()
         self.save()
         prov = provenance()
-        summary = {"run_dir": str(self.run_dir), "commit": prov["commit"], "provenance": prov, "stop_reason": stop_reason, "env_steps": self.env_steps,
-                   "episodes": self.episodes, "updates": self.sac.updates, "wall_s": round(self.wall(), 1),
-                   "sim_error_episodes": self.sim_errors, "best_eval_success": self.best_success,
+        summary = {"run_dir": str(self.run_dir), "commit": prov["commit"], "provenance": prov,
+                   "stop_reason": stop_reason, "env_steps": self.env_steps, "episodes": self.episodes,
+                   "updates": self.sac.updates, "wall_s": round(self.wall(), 1), "sim_error_episodes": self.sim_errors,
+                   "best_eval_success": self.best_success, "eval_episodes": self.evals[-1]["eval_episodes"],
                    "final_eval": {k: v for k, v in self.evals[-1].items()}}
         _atomic_text(self.run_dir / "summary.json", json.dumps(summary, indent=2, default=str))
         self.ep_log.close()
