@@ -235,8 +235,8 @@ class PolicyFactory:
     def __call__(self, env):
         from .sac import ActorModel, Policy, load_actor_weights
         if self._actor is None:
-            self._actor = ActorModel(self.settings)
-            load_actor_weights(self._actor, self.weights)
+            self._actor = ActorModel(self.settings)  # copies: unpickled arrays may be read-only
+            load_actor_weights(self._actor, {k: np.array(v) for k, v in self.weights.items()})
         return Policy(self._actor, deterministic=True)
 
 
