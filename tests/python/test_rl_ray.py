@@ -105,6 +105,7 @@ def cluster():
         yield ray
         ray.shutdown()
         return
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no network beyond this machine
     for attempt in range(3):  # Ray's start-up has fixed timeouts that a loaded machine can miss
         try:
             # address="local": a new Ray of its own even where one runs on this machine

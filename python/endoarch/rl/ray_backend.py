@@ -128,6 +128,7 @@ class _Session:
     def _start_local(ray, num_cpus: int, attempts: int = 3) -> None:
         # Ray gives its raylet a fixed 30 s to register; on a machine loaded by other work that
         # can pass, and a second try usually succeeds.
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no reports to Ray's servers unasked
         for attempt in range(1, attempts + 1):
             try:  # address="local": a new Ray on this machine even where RAY_ADDRESS is set
                 ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
