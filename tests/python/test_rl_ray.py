@@ -22,8 +22,7 @@ try:
 except ImportError:
     ray = None
 
-needs_ray = pytest.mark.skipif(ray is None, reason="Ray is not installed (pip install 'endoarch[ray]'; CI "
-                                                   "installs it)")
+needs_ray = pytest.mark.skipif(ray is None, reason="Ray is not installed (pip install 'endoarch[ray]')")
 
 # the tiny run of test_rl_train.py: 20-step episodes, updates from 40 steps on, one per 4 steps
 TINY = ["arch_types=['I']", "seeds=[0]", "width_scale=[1.0, 1.0]", "height_scale=[1.0, 1.0]",
