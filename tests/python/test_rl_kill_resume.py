@@ -30,12 +30,7 @@ from endoarch.cli import train as cli_train
 from endoarch.rl import TrainConfig, apply_overrides, load_policy, preset, train
 from endoarch.rl.train import CheckpointError, Trainer, _atomic_write
 
-# the tiny run of test_rl_train.py: 20-step episodes, updates from 40 steps on, one per 4 steps
-TINY = ["arch_types=['I']", "seeds=[0]", "width_scale=[1.0, 1.0]", "height_scale=[1.0, 1.0]",
-        "diameter_scale=1.0", "embed_dim=8", "hidden=[16, 16]", "batch_size=4", "window=6", "burn_in=3",
-        "max_episode_steps=20", "heatup_steps=40", "steps_per_update=4", "total_steps=120",
-        "eval_every=60", "eval_episodes=2", "eval_max_steps=15", "checkpoint_every=60",
-        "num_workers=0", "max_minutes=None", "geometry_cache_size=2"]
+from tiny_runs import TINY
 
 
 def _rows(path):

@@ -2,7 +2,6 @@
 an exploration actor killed mid-episode, evaluation over Ray against the serial evaluation, and
 the errors for a missing Ray and a bad address."""
 
-import csv
 import json
 import logging
 import os
@@ -24,21 +23,9 @@ except ImportError:
 
 needs_ray = pytest.mark.skipif(ray is None, reason="Ray is not installed (pip install 'endoarch[ray]')")
 
-# the tiny run of test_rl_train.py: 20-step episodes, updates from 40 steps on, one per 4 steps
-TINY = ["arch_types=['I']", "seeds=[0]", "width_scale=[1.0, 1.0]", "height_scale=[1.0, 1.0]",
-        "diameter_scale=1.0", "embed_dim=8", "hidden=[16, 16]", "batch_size=4", "window=6", "burn_in=3",
-        "max_episode_steps=20", "heatup_steps=40", "steps_per_update=4", "total_steps=120",
-        "eval_every=60", "eval_episodes=2", "eval_max_steps=15", "checkpoint_every=60",
-        "num_workers=0", "max_minutes=None", "geometry_cache_size=2"]
-
-
-def _tiny(tmp_path, *extra):
-    return apply_overrides(preset("quick"), TINY + [f"runs_dir='{tmp_path}'", *extra])
-
-
-def _rows(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+from tiny_runs import TINY
+from tiny_runs import csv_rows as _rows
+from tiny_runs import tiny_config as _tiny
 
 
 def _free_port() -> int:

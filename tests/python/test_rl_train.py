@@ -1,7 +1,6 @@
 """End-to-end: tiny training runs of each embedder (train, evaluate, checkpoint, resume), configs
 and the command-line tools."""
 
-import csv
 import json
 import os
 
@@ -13,20 +12,9 @@ from endoarch.rl import PRESETS, TrainConfig, apply_overrides, load_config, load
 from endoarch.rl.collect import InlineSource
 from endoarch.rl.sac import SACSettings
 
-TINY = ["arch_types=['I']", "seeds=[0]", "width_scale=[1.0, 1.0]", "height_scale=[1.0, 1.0]",
-        "diameter_scale=1.0", "embed_dim=8", "hidden=[16, 16]", "batch_size=4", "window=6", "burn_in=3",
-        "max_episode_steps=20", "heatup_steps=40", "steps_per_update=4", "total_steps=120",
-        "eval_every=60", "eval_episodes=2", "eval_max_steps=15", "checkpoint_every=60",
-        "num_workers=0", "max_minutes=None", "geometry_cache_size=2"]
-
-
-def _tiny(tmp_path, *extra):
-    return apply_overrides(preset("quick"), TINY + [f"runs_dir='{tmp_path}'", *extra])
-
-
-def _rows(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+from tiny_runs import TINY
+from tiny_runs import csv_rows as _rows
+from tiny_runs import tiny_config as _tiny
 
 
 @pytest.mark.parametrize("embedder", ["lstm", "ff", "none"])
