@@ -2,15 +2,35 @@
 
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <sstream>
+#include <string>
 
 namespace endoarch {
 
 namespace {
 
-void require_positive(double v, const char* name) {
+std::string show(double v, const char* unit) {
+  std::ostringstream os;
+  os << v;
+  if (*unit) os << ' ' << unit;
+  return os.str();
+}
+
+void require_positive(double v, const char* name, const char* unit) {
   if (!(std::isfinite(v) && v > 0.0))
-    throw std::invalid_argument(std::string(name) + " must be a finite number > 0, got " + std::to_string(v));
+    throw std::invalid_argument(std::string(name) + " must be a finite number > 0, got " + show(v, unit));
+}
+
+void require_non_negative(double v, const char* name, const char* unit, const char* zero = "") {
+  if (!(std::isfinite(v) && v >= 0.0))
+    throw std::invalid_argument(std::string(name) + " must be a finite number >= 0" + zero + ", got " +
+                                show(v, unit));
+}
+
+void require_at_least(int v, int lo, const char* name) {
+  if (v < lo) throw std::invalid_argument(std::string(name) + " must be >= " + std::to_string(lo) + ", got " +
+                                          std::to_string(v));
 }
 
 // Discretise each section by its target element length (arcs by the tip length).
@@ -30,19 +50,30 @@ Quat frame_from_direction(const Vec3& d) {
 
 }  // namespace
 
+// Beyond this many halvings a substep's 2^-n no longer fits the retry buffers' purpose: a
+// failure that 2^-30 of a substep does not resolve is not one that a shorter step resolves.
+constexpr int kMaxBisections = 30;
+
 void SimulationOptions::validate() const {
-  if (substeps < 1) throw std::invalid_argument("substeps must be >= 1, got " + std::to_string(substeps));
-  require_positive(max_translation_speed, "max_translation_speed");
-  require_positive(max_rotation_speed, "max_rotation_speed");
-  require_positive(tip_element_length, "tip_element_length");
-  require_positive(shaft_element_length, "shaft_element_length");
-  require_positive(tip_point_spacing, "tip_point_spacing");
-  require_positive(shaft_point_spacing, "shaft_point_spacing");
-  if (!(damping_rate >= 0.0)) throw std::invalid_argument("damping_rate must be >= 0");
-  if (!(max_insertion_force >= 0.0)) throw std::invalid_argument("max_insertion_force must be >= 0 (0 = no limit)");
-  if (!(snap_damping_rate >= 0.0 && std::isfinite(snap_damping_rate)))
-    throw std::invalid_argument("snap_damping_rate must be a finite number >= 0 (0 = off)");
+  require_at_least(substeps, 1, "substeps");
+  require_positive(max_translation_speed, "max_translation_speed", "m/s");
+  require_positive(max_rotation_speed, "max_rotation_speed", "rad/s");
+  require_positive(tip_element_length, "tip_element_length", "m");
+  require_positive(shaft_element_length, "shaft_element_length", "m");
+  require_positive(tip_point_spacing, "tip_point_spacing", "m");
+  require_non_negative(tip_point_length, "tip_point_length", "m");
+  require_positive(shaft_point_spacing, "shaft_point_spacing", "m");
+  require_non_negative(damping_rate, "damping_rate", "1/s");
+  require_at_least(max_bisections, 0, "max_bisections");
+  if (max_bisections > kMaxBisections)
+    throw std::invalid_argument("max_bisections must be <= " + std::to_string(kMaxBisections) + ", got " +
+                                std::to_string(max_bisections));
+  require_non_negative(snap_damping_rate, "snap_damping_rate", "1/s", " (0 = off)");
+  require_non_negative(max_insertion_force, "max_insertion_force", "N", " (0 = no limit)");
   contact.validate();
+  require_at_least(newton.max_iterations, 1, "newton.max_iterations");
+  require_positive(newton.step_tolerance, "newton.step_tolerance", "");
+  require_at_least(newton.max_backtracks, 0, "newton.max_backtracks");
 }
 
 Simulation::Simulation(const WireSpec& wire, std::shared_ptr<const Wall> wall, const Vec3& insertion_point,
@@ -154,9 +185,21 @@ void Simulation::restore(const SimulationSnapshot& snap) {
 }
 
 StepStats Simulation::step(double translation_speed, double rotation_speed, double duration) {
-  if (!std::isfinite(translation_speed)) throw std::invalid_argument("translation_speed must be finite");
-  if (!std::isfinite(rotation_speed)) throw std::invalid_argument("rotation_speed must be finite");
-  require_positive(duration, "duration");
+  if (!std::isfinite(translation_speed))
+    throw std::invalid_argument("translation_speed must be finite, got " + show(translation_speed, "m/s"));
+  if (!std::isfinite(rotation_speed))
+    throw std::invalid_argument("rotation_speed must be finite, got " + show(rotation_speed, "rad/s"));
+  require_positive(duration, "duration", "s");
+  {
+    // The inertia terms divide by the substep squared, down to the smallest bisection.
+    const double parts = options_.substeps * std::ldexp(1.0, options_.max_bisections);
+    const double dt_min = duration / parts;
+    if (!std::isfinite(1.0 / (dt_min * dt_min)))
+      throw std::invalid_argument("duration must be at least " +
+                                  show(parts / std::sqrt(std::numeric_limits<double>::max()), "s") +
+                                  " (1 / (duration / substeps / 2^max_bisections)^2 must be finite), got " +
+                                  show(duration, "s"));
+  }
   const auto t0 = std::chrono::steady_clock::now();
   const double v = std::clamp(translation_speed, -options_.max_translation_speed, options_.max_translation_speed);
   const double w = std::clamp(rotation_speed, -options_.max_rotation_speed, options_.max_rotation_speed);

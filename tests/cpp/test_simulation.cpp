@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <memory>
+#include <string>
 
 using namespace endoarch;
 
@@ -241,4 +242,56 @@ TEST(Simulation, BadInputIsRejected) {
   SimulationOptions d;
   d.snap_damping_rate = -1.0;
   EXPECT_THROW(Simulation(WireSpec::jtip_paper(), nullptr, Vec3::Zero(), Vec3::UnitZ(), d), std::invalid_argument);
+}
+
+// Every option is validated, and the message names the field and its value.
+TEST(Simulation, EachBadOptionIsNamed) {
+  const auto message = [](auto set) {
+    SimulationOptions o;
+    set(o);
+    try {
+      o.validate();
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  const auto names = [](const std::string& msg, const char* field, const char* value) {
+    return msg.rfind(field, 0) == 0 && msg.find(value) != std::string::npos;
+  };
+  EXPECT_PRED3(names, message([](auto& o) { o.substeps = 0; }), "substeps", "got 0");
+  EXPECT_PRED3(names, message([](auto& o) { o.max_translation_speed = -0.01; }), "max_translation_speed", "-0.01 m/s");
+  EXPECT_PRED3(names, message([](auto& o) { o.max_rotation_speed = 0.0; }), "max_rotation_speed", "0 rad/s");
+  EXPECT_PRED3(names, message([](auto& o) { o.tip_element_length = std::nan(""); }), "tip_element_length", "nan m");
+  EXPECT_PRED3(names, message([](auto& o) { o.shaft_element_length = 0.0; }), "shaft_element_length", "0 m");
+  EXPECT_PRED3(names, message([](auto& o) { o.tip_point_spacing = -1e-3; }), "tip_point_spacing", "-0.001 m");
+  EXPECT_PRED3(names, message([](auto& o) { o.tip_point_length = -1.0; }), "tip_point_length", "-1 m");
+  EXPECT_PRED3(names, message([](auto& o) { o.shaft_point_spacing = INFINITY; }), "shaft_point_spacing", "inf m");
+  EXPECT_PRED3(names, message([](auto& o) { o.damping_rate = -5.0; }), "damping_rate", "-5 1/s");
+  EXPECT_PRED3(names, message([](auto& o) { o.max_bisections = -1; }), "max_bisections", "got -1");
+  EXPECT_PRED3(names, message([](auto& o) { o.max_bisections = 31; }), "max_bisections", "got 31");
+  EXPECT_PRED3(names, message([](auto& o) { o.snap_damping_rate = INFINITY; }), "snap_damping_rate", "inf 1/s");
+  EXPECT_PRED3(names, message([](auto& o) { o.max_insertion_force = -2.0; }), "max_insertion_force", "-2 N");
+  EXPECT_PRED3(names, message([](auto& o) { o.contact.friction = -0.1; }), "friction", "-0.1");
+  EXPECT_PRED3(names, message([](auto& o) { o.contact.normal_stiffness = 0.0; }), "normal_stiffness", "0");
+  EXPECT_PRED3(names, message([](auto& o) { o.newton.max_iterations = 0; }), "newton.max_iterations", "got 0");
+  EXPECT_PRED3(names, message([](auto& o) { o.newton.step_tolerance = 0.0; }), "newton.step_tolerance", "got 0");
+  EXPECT_PRED3(names, message([](auto& o) { o.newton.max_backtracks = -1; }), "newton.max_backtracks", "got -1");
+  EXPECT_EQ(message([](auto& o) { o.tip_point_length = 0.0; }), "accepted");  // no fine tip points
+  EXPECT_EQ(message([](auto&) {}), "accepted");
+}
+
+// A duration so short that the smallest bisected substep's 1/dt^2 overflows is a bad argument,
+// not a failed step; one just above that steps.
+TEST(Simulation, VanishingDurationIsRejected) {
+  Simulation sim = free_jtip(2);
+  sim.reset(0.05);
+  try {
+    sim.step(0.04, 0.0, 1e-300);
+    FAIL() << "accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_EQ(std::string(e.what()).rfind("duration must be at least", 0), 0u) << e.what();
+  }
+  sim.step(0.04, 0.0, 1e-150);
+  EXPECT_TRUE(sim.tip_position().allFinite());
 }

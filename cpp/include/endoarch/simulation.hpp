@@ -22,12 +22,10 @@
 namespace endoarch {
 
 struct SimulationOptions {
-  // Per control step (2 = 67 ms each). The wire is quasi-static at these rates: over 40 control
-  // steps of random pushes and twists in three arches (types I, II, IV), the tip stays within
-  // 0.4 mm of its path with 22 substeps (the reference's) at 2 substeps as at 4 (0.29-0.36 mm
-  // max and 0.07-0.10 mm mean at 2, 0.37 mm max at 4; tests/python/test_sim_simulation.py checks
-  // one). Fewer substeps take fewer Newton iterations per control step, so a control step costs
-  // less (bench/step_timing.py --substeps 2 / --substeps 4 compares them).
+  // Per control step (2 = 67 ms each). The wire is quasi-static at these rates: the tip path
+  // with 2 substeps stays close to the one with the reference's 22
+  // (tests/python/test_sim_simulation.py checks it in an arch), and fewer substeps take fewer
+  // Newton iterations per control step (bench/step_timing.py --substeps compares the costs).
   int substeps = 2;
   double max_translation_speed = 0.040;  // m/s (speeds are clipped to +-)
   double max_rotation_speed = 3.14;      // rad/s
@@ -54,8 +52,8 @@ struct SimulationOptions {
   // following substeps go on (the snap takes milliseconds to tens of milliseconds instead of
   // well under one: slower than it would be, counted in StepStats::damped_substeps). Once a
   // substep needed it, later failing substeps of the same control step go to it directly.
-  // Measured (bench/sim_robustness.py): as robust as retrying before the bisections, and 8%
-  // faster, since most failures are resolved by a bisection. 0 disables it.
+  // It comes after the bisections, which resolve most failures at less cost
+  // (bench/sim_robustness.py counts how often each fallback is used). 0 disables it.
   double snap_damping_rate = 1e4;  // 1/s
   // A substep that still fails at the smallest bisection (typically a tip jammed against the wall
   // that the commanded push would drive through it) is redone holding the inserted length, then
@@ -71,6 +69,9 @@ struct SimulationOptions {
   // hand). Without a limit, a kinematically pushed, jammed wire builds up forces of tens of newtons
   // and can be driven through the wall. 0 disables the limit.
   double max_insertion_force = 2.0;
+  // std::invalid_argument naming the first bad field (contact and newton ones included) and its
+  // value in SI units. These initialisers are the only statement of the defaults: the bindings
+  // and the millimetre face (python/endoarch/sim/options.py) read them.
   void validate() const;
 };
 
