@@ -264,9 +264,9 @@ def main() -> None:
     arch = reference_tube() if args.scenario == "tube" else AorticArch.generate(args.arch, args.seed)
     t0 = time.perf_counter()
     sim = Simulation(WireSpec.jtip_paper(), arch.lumen_mesh(), arch.insertion_point, arch.insertion_direction,
-                     substeps=args.substeps, newton_tolerance=args.newton_tolerance,
+                     substeps=args.substeps, step_tolerance=args.newton_tolerance,
                      snap_damping_rate=args.snap_damping_rate, max_insertion_force=args.max_insertion_force,
-                     wall_curvature=not args.no_wall_curvature, lazy_field=args.field == "lazy")
+                     lazy_field=args.field == "lazy", **({"curvature_range": 0.0} if args.no_wall_curvature else {}))
     setup = time.perf_counter() - t0
     if args.window[1] > sim.total_length:
         parser.error(f"--window TO {args.window[1]} mm is beyond the wire's length {sim.total_length:.1f} mm")

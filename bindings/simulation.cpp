@@ -25,6 +25,78 @@ Vec3 vec3(const std::vector<double>& v, const char* name) {
 void bind_simulation(py::module_& m) {
   py::register_exception<SimulationError>(m, "SimulationError", PyExc_RuntimeError);
 
+  // The option structs as classes: their defaults are the C++ initialisers; the millimetre face
+  // (python/endoarch/sim/options.py) reads them from here and converts to these in one function.
+  py::class_<ContactParams>(m, "ContactParams", "Wall contact parameters of SimulationOptions.contact (SI units).")
+      .def(py::init<>())
+      .def_readwrite("friction", &ContactParams::friction, "Coulomb coefficient")
+      .def_readwrite("normal_stiffness", &ContactParams::normal_stiffness, "penalty k_n, N/m")
+      .def_readwrite("tangential_stiffness", &ContactParams::tangential_stiffness,
+                     "k_t, N/m (elastic slip in stick = f_t / k_t)")
+      .def_readwrite("alarm_distance", &ContactParams::alarm_distance,
+                     "points farther from the wall than this (plus the motion bound) skip the potential, m")
+      .def_readwrite("curvature_range", &ContactParams::curvature_range,
+                     "second-order wall expansion for points whose gap is below this, m (0 = tangent planes only)")
+      .def("validate", &ContactParams::validate, "ValueError naming the first bad field");
+
+  py::class_<NewtonOptions>(m, "NewtonOptions", "Newton solver settings of SimulationOptions.newton.")
+      .def(py::init<>())
+      .def_readwrite("max_iterations", &NewtonOptions::max_iterations, "Newton iterations per solve")
+      .def_readwrite("step_tolerance", &NewtonOptions::step_tolerance,
+                     "converged when the Newton step is below this (positions relative to the wire length, "
+                     "rotations in rad)")
+      .def_readwrite("max_backtracks", &NewtonOptions::max_backtracks, "line search halvings per iteration")
+      .def_readwrite("update_followed_contacts", &NewtonOptions::update_followed_contacts,
+                     "re-linearised contacts update their terms in place (False: a full re-assembly)");
+
+  py::class_<SimulationOptions>(m, "SimulationOptions",
+                                "Options of a Simulation (SI units); the defaults are the core's.")
+      .def(py::init<>())
+      .def_readwrite("substeps", &SimulationOptions::substeps, "per control step")
+      .def_readwrite("max_translation_speed", &SimulationOptions::max_translation_speed, "m/s (clipped to +-)")
+      .def_readwrite("max_rotation_speed", &SimulationOptions::max_rotation_speed, "rad/s (clipped to +-)")
+      .def_readwrite("tip_element_length", &SimulationOptions::tip_element_length, "m, elements in the tip arc")
+      .def_readwrite("shaft_element_length", &SimulationOptions::shaft_element_length, "m, elements on the shaft")
+      .def_readwrite("tip_point_spacing", &SimulationOptions::tip_point_spacing,
+                     "m, collision points within tip_point_length of the tip")
+      .def_readwrite("tip_point_length", &SimulationOptions::tip_point_length, "m")
+      .def_readwrite("shaft_point_spacing", &SimulationOptions::shaft_point_spacing, "m, collision points elsewhere")
+      .def_readwrite("damping_rate", &SimulationOptions::damping_rate, "1/s, viscous drag")
+      .def_readwrite("contact", &SimulationOptions::contact)
+      .def_readwrite("newton", &SimulationOptions::newton)
+      .def_readwrite("max_bisections", &SimulationOptions::max_bisections,
+                     "a failed substep is retried as halves down to 2^-max_bisections of it")
+      .def_readwrite("snap_damping_rate", &SimulationOptions::snap_damping_rate,
+                     "1/s, drag of the retries of a substep that failed at the smallest bisection (0 = off)")
+      .def_readwrite("hold_when_stuck", &SimulationOptions::hold_when_stuck,
+                     "a substep that still fails is redone holding the inserted length, then the rotation")
+      .def_readwrite("kinematic_twist", &SimulationOptions::kinematic_twist,
+                     "the reference's rotation model: every rest frame turned at once")
+      .def_readwrite("max_insertion_force", &SimulationOptions::max_insertion_force,
+                     "N, the push at the insertion point beyond which the wire slips (0 = no limit)")
+      .def("validate", &SimulationOptions::validate, "ValueError naming the first bad field and its value");
+
+  py::class_<StepStats>(m, "StepStats", "Solver statistics of one control step (Simulation.step).")
+      .def_readonly("newton_iterations", &StepStats::newton_iterations)
+      .def_readonly("bisections", &StepStats::bisections, "substeps retried shorter")
+      .def_readonly("backtracks", &StepStats::backtracks)
+      .def_readonly("regularisations", &StepStats::regularisations)
+      .def_readonly("factorisations", &StepStats::factorisations,
+                    "above the iterations: retries of Hessians shifted to be positive definite")
+      .def_readonly("stalled_substeps", &StepStats::stalled_substeps, "the insertion force limit stopped the advance")
+      .def_readonly("held_substeps", &StepStats::held_substeps, "redone holding the proximal end (hold_when_stuck)")
+      .def_readonly("damped_substeps", &StepStats::damped_substeps, "converged only with snap damping")
+      .def_readonly("multiplier_updates", &StepStats::multiplier_updates,
+                    "re-solves after raising pressed-in contacts' multipliers")
+      .def_readonly("contact_follows", &StepStats::contact_follows,
+                    "Newton iterations after which points that slid far were re-linearised")
+      .def_readonly("seconds_assembly", &StepStats::seconds_assembly)
+      .def_readonly("seconds_factor", &StepStats::seconds_factor)
+      .def_readonly("seconds_solve", &StepStats::seconds_solve)
+      .def_readonly("seconds_contact_detection", &StepStats::seconds_contact_detection,
+                    "wall queries and expansions")
+      .def_readonly("seconds_total", &StepStats::seconds_total);
+
   py::class_<SimulationSnapshot>(m, "SimulationSnapshot",
                                  "Opaque full state of a Simulation (Simulation.snapshot / restore).");
 
@@ -32,73 +104,27 @@ void bind_simulation(py::module_& m) {
                          "Guidewire inserted and rotated at its proximal end in a rigid vessel (SI units).")
       .def(py::init([](const WireSpec& wire, std::shared_ptr<VesselSdf> sdf, bool exact_contact,
                        const std::vector<double>& insertion_point, const std::vector<double>& insertion_direction,
-                       double friction, int substeps, double max_translation_speed, double max_rotation_speed,
-                       double tip_element_length, double shaft_element_length, double damping_rate,
-                       double normal_stiffness, int max_newton_iterations, double newton_tolerance, bool kinematic_twist,
-                       double max_insertion_force, bool hold_when_stuck, double snap_damping_rate,
-                       double wall_curvature_range) {
-             SimulationOptions o;
-             o.contact.curvature_range = wall_curvature_range;
-             o.hold_when_stuck = hold_when_stuck;
-             o.snap_damping_rate = snap_damping_rate;
-             o.substeps = substeps;
-             o.kinematic_twist = kinematic_twist;
-             o.max_insertion_force = max_insertion_force;
-             o.max_translation_speed = max_translation_speed;
-             o.max_rotation_speed = max_rotation_speed;
-             o.tip_element_length = tip_element_length;
-             o.shaft_element_length = shaft_element_length;
-             o.damping_rate = damping_rate;
-             o.contact.friction = friction;
-             o.contact.normal_stiffness = normal_stiffness;
-             o.contact.tangential_stiffness = normal_stiffness;
-             if (max_newton_iterations < 1) throw py::value_error("max_newton_iterations must be >= 1");
-             if (!(newton_tolerance > 0.0)) throw py::value_error("newton_tolerance must be > 0");
-             o.newton.max_iterations = max_newton_iterations;
-             o.newton.step_tolerance = newton_tolerance;
+                       const SimulationOptions& options) {
              std::shared_ptr<const Wall> wall;
              if (sdf) wall = std::make_shared<VesselWall>(std::const_pointer_cast<const VesselSdf>(sdf), exact_contact);
              return std::make_unique<Simulation>(wire, wall, vec3(insertion_point, "insertion_point"),
-                                                 vec3(insertion_direction, "insertion_direction"), o);
+                                                 vec3(insertion_direction, "insertion_direction"), options);
            }),
-           py::arg("wire"), py::arg("distance_field"), py::arg("exact_contact") = false, py::arg("insertion_point"),
-           py::arg("insertion_direction"), py::kw_only(), py::arg("friction") = 0.1, py::arg("substeps") = 2,
-           py::arg("max_translation_speed") = 0.040, py::arg("max_rotation_speed") = 3.14,
-           py::arg("tip_element_length") = 1.5e-3, py::arg("shaft_element_length") = 4e-3,
-           py::arg("damping_rate") = 5.0, py::arg("normal_stiffness") = 1e4, py::arg("max_newton_iterations") = 40,
-           py::arg("newton_tolerance") = 1e-5, py::arg("kinematic_twist") = false,
-           py::arg("max_insertion_force") = 2.0, py::arg("hold_when_stuck") = true, py::arg("snap_damping_rate") = 1e4,
-           py::arg("wall_curvature_range") = 1e-3, py::keep_alive<1, 3>())
+           py::arg("wire"), py::arg("distance_field"), py::arg("exact_contact"), py::arg("insertion_point"),
+           py::arg("insertion_direction"), py::arg_v("options", SimulationOptions(), "SimulationOptions()"),
+           py::keep_alive<1, 3>())
       .def("snapshot", &Simulation::snapshot, "The full state; restore() returns to it exactly.")
       .def("restore", &Simulation::restore, py::arg("snapshot"))
       .def("reset", &Simulation::reset, py::arg("inserted_length") = 0.0, py::arg("rotation") = 0.0)
       .def("step",
            [](Simulation& s, double v, double w, double duration) {
-             StepStats st;
-             {
-               py::gil_scoped_release release;
-               st = s.step(v, w, duration);
-             }
-             py::dict d;
-             d["newton_iterations"] = st.newton_iterations;
-             d["bisections"] = st.bisections;
-             d["backtracks"] = st.backtracks;
-             d["regularisations"] = st.regularisations;
-             d["factorisations"] = st.factorisations;
-             d["stalled_substeps"] = st.stalled_substeps;
-             d["held_substeps"] = st.held_substeps;
-             d["damped_substeps"] = st.damped_substeps;
-             d["multiplier_updates"] = st.multiplier_updates;
-             d["contact_follows"] = st.contact_follows;
-             d["seconds_assembly"] = st.seconds_assembly;
-             d["seconds_factor"] = st.seconds_factor;
-             d["seconds_solve"] = st.seconds_solve;
-             d["seconds_contact_detection"] = st.seconds_contact_detection;
-             d["seconds_total"] = st.seconds_total;
-             return d;
+             py::gil_scoped_release release;
+             return s.step(v, w, duration);
            },
            py::arg("translation_speed"), py::arg("rotation_speed"), py::arg("duration"),
            "Advance by duration s (speeds in m/s and rad/s, clipped); raises SimulationError on failure.")
+      .def_property_readonly("options", &Simulation::options, py::return_value_policy::copy,
+                             "the validated options it was built with (a copy)")
       .def_property_readonly("inserted_length", &Simulation::inserted_length)
       .def_property_readonly("rotation", &Simulation::rotation)
       .def_property_readonly("total_length", &Simulation::total_length)

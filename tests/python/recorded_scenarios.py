@@ -49,7 +49,7 @@ def run_starved_push(seed: int, hold: bool, max_newton_iterations: int, steps: i
 
     arch = AorticArch.generate("I", 1)
     sim = Simulation(WireSpec.jtip_paper(), arch.lumen_mesh(), arch.insertion_point, arch.insertion_direction,
-                     max_newton_iterations=max_newton_iterations, hold_when_stuck=hold, snap_damping_rate=0.0)
+                     max_iterations=max_newton_iterations, hold_when_stuck=hold, snap_damping_rate=0.0)
     rng = np.random.default_rng(seed)
     held = 0
     for k in range(steps):

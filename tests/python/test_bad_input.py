@@ -327,7 +327,8 @@ def accepted_config_is_sane(cfg: TrainConfig) -> None:
     """What validate lets through has the declared types, finite numbers and round-trips."""
     for name, kind in FIELDS.items():
         v = getattr(cfg, name)
-        assert not isinstance(v, (tuple, set, dict, complex, bytes)), (name, v)
+        assert not isinstance(v, (tuple, set, complex, bytes)), (name, v)
+        assert isinstance(v, dict) == kind.startswith("dict["), (name, v)  # sim_options only
         if isinstance(v, float):
             assert math.isfinite(v), (name, v)
         if v is None:
@@ -883,8 +884,10 @@ def test_simulation_reset_scalars(sim, length, rotation):
 
 
 SIM_KWARGS = ["friction", "substeps", "max_translation_speed", "max_rotation_speed", "tip_element_length",
-              "shaft_element_length", "damping_rate", "sdf_spacing", "max_newton_iterations", "newton_tolerance",
-              "contact_stiffness", "max_insertion_force", "snap_damping_rate"]
+              "shaft_element_length", "tip_point_spacing", "tip_point_length", "shaft_point_spacing",
+              "damping_rate", "sdf_spacing", "max_iterations", "step_tolerance", "max_backtracks",
+              "max_bisections", "normal_stiffness", "tangential_stiffness", "alarm_distance", "curvature_range",
+              "max_insertion_force", "snap_damping_rate"]
 
 
 @SOME
@@ -898,8 +901,7 @@ def test_simulation_keyword_arguments(box_vessel, name, value):
         try:
             Simulation(WireSpec.jtip_paper(), box_vessel, [0.0, 0.0, -190.0], [0.0, 0.0, 1.0], **{name: value})
         except (TypeError, ValueError) as e:
-            # the core calls contact_stiffness normal_stiffness
-            assert names(e, name, "normal_stiffness" if name == "contact_stiffness" else name), e
+            assert names(e, name), e
 
 
 @SOME
@@ -937,10 +939,11 @@ def test_simulation_wire_spec_type(box_vessel, wire):
         Simulation(wire, box_vessel, [0.0, 0.0, -190.0], [0.0, 0.0, 1.0])
 
 
-@pytest.mark.xfail(strict=True, raises=_core.SimulationError, reason="cpp simulation: a duration so short that "
-                   "1/dt overflows (1e-300 s) fails as SimulationError 'non-finite value (NaN or Inf) in the rod "
-                   "state' instead of a ValueError naming duration (Rod.step(1e-300) likewise)")
 def test_simulation_step_with_a_vanishing_duration(sim):
+    # 1 / dt^2 of the smallest bisected substep would overflow: a ValueError naming duration,
+    # and the simulation steps on as before.
     sim.reset()
-    with pytest.raises(ValueError, match="duration"):
+    with pytest.raises(ValueError, match=r"duration must be at least .* got 1e-300 s"):
         sim.step(40.0, 0.0, duration=1e-300)
+    sim.step(40.0, 0.0, duration=1e-150)
+    assert np.all(np.isfinite(sim.wire_positions()))

@@ -2,13 +2,16 @@
 no tunnelling under random actions at full speed (validation case 14), determinism, threads,
 failures and bad input."""
 
+import dataclasses
 import threading
 
 import numpy as np
 import pytest
 
+from endoarch import _core
 from endoarch.anatomy import AorticArch
-from endoarch.sim import Simulation, SimulationError, VesselMesh, WireSpec
+from endoarch.sim import ContactParams, NewtonOptions, Simulation, SimulationError, SimulationOptions, VesselMesh, WireSpec
+from endoarch.sim.options import to_core
 from recorded_scenarios import STARVED_PUSH, TWISTED_PUSH, run_starved_push, run_twisted_push
 
 
@@ -19,9 +22,9 @@ def arch_vessel(tmp_path_factory):
     return arch, VesselMesh.from_lumen_mesh(mesh)
 
 
-def make_sim(arch_vessel, **kw):
+def make_sim(arch_vessel, options=None, **kw):
     arch, vessel = arch_vessel
-    return Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction, **kw)
+    return Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction, options, **kw)
 
 
 def test_the_tip_path_in_an_arch_hardly_depends_on_the_substep_count(arch_vessel):
@@ -178,7 +181,7 @@ def test_a_failed_step_raises_and_the_simulation_can_be_reset(arch_vessel):
         sim.step(40.0, 0.0)
     arch, vessel = arch_vessel
     strict = Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction,
-                        max_newton_iterations=1, hold_when_stuck=False)
+                        max_iterations=1, hold_when_stuck=False)
     with pytest.raises(SimulationError, match="failed"):
         for _ in range(30):
             before = strict.wire_positions()
@@ -222,3 +225,91 @@ def test_a_snapping_twisted_wire_is_damped_instead_of_failing():
 def test_negative_snap_damping_is_rejected(arch_vessel):
     with pytest.raises(ValueError, match="snap_damping_rate"):
         make_sim(arch_vessel, snap_damping_rate=-1.0)
+
+
+def _core_fields(obj) -> dict:
+    """A core options object's fields (its properties) and their values."""
+    return {name: getattr(obj, name) for name, attr in vars(type(obj)).items() if isinstance(attr, property)}
+
+
+# The mm face's fields in SI: lengths and speeds, the rest as they are.
+MM_FIELDS = {"max_translation_speed", "tip_element_length", "shaft_element_length", "tip_point_spacing",
+             "tip_point_length", "shaft_point_spacing", "alarm_distance", "curvature_range"}
+
+
+@pytest.mark.parametrize("face, nested", [(SimulationOptions, None), (ContactParams, "contact"),
+                                          (NewtonOptions, "newton")])
+def test_the_mm_options_are_the_cores_fields_with_its_defaults(face, nested):
+    # The same names, and each default is the core's SimulationOptions' (its newton ones are not
+    # NewtonOptions' own), converted: stated once, in C++.
+    fields = {f.name: f for f in dataclasses.fields(face)}
+    core = _core.SimulationOptions()
+    defaults = _core_fields(core if nested is None else getattr(core, nested))
+    assert set(fields) == set(defaults)
+    for name, value in defaults.items():
+        if name in ("contact", "newton"):
+            continue
+        scale = 1e-3 if name in MM_FIELDS else 1.0
+        assert fields[name].metadata["unit"] == scale, name
+        assert getattr(face(), name) * scale == value, name
+
+
+def test_the_default_options_convert_to_exactly_the_cores():
+    core, default = to_core(SimulationOptions()), _core.SimulationOptions()
+    for nested in (None, "contact", "newton"):
+        a = core if nested is None else getattr(core, nested)
+        b = default if nested is None else getattr(default, nested)
+        assert {k: v for k, v in _core_fields(a).items() if k not in ("contact", "newton")} == \
+               {k: v for k, v in _core_fields(b).items() if k not in ("contact", "newton")}
+
+
+def test_options_in_mm_reach_the_core_in_si(arch_vessel):
+    sim = make_sim(arch_vessel, SimulationOptions(substeps=3, tip_element_length=2.0), friction=0.25,
+                   curvature_range=0.5, step_tolerance=2e-6, max_translation_speed=30.0)
+    core = sim._core.options
+    assert core.substeps == 3 and core.tip_element_length == 2e-3 and core.max_translation_speed == 0.03
+    assert core.contact.friction == 0.25 and core.contact.curvature_range == 0.5e-3
+    assert core.newton.step_tolerance == 2e-6
+    assert sim.options.contact.friction == 0.25 and sim.options.substeps == 3
+    # clipped to the option's 30 mm/s: 6 mm in two steps of 0.1 s
+    sim.step(1000.0, 0.0, duration=0.1)
+    sim.step(1000.0, 0.0, duration=0.1)
+    assert sim.inserted_length == pytest.approx(6.0)
+
+
+def test_options_are_changed_by_their_names_wherever_nested():
+    base = SimulationOptions()
+    o = base.updated(friction=0.3, max_iterations=7, substeps=5, newton={"max_backtracks": 3})
+    assert (o.contact.friction, o.newton.max_iterations, o.newton.max_backtracks, o.substeps) == (0.3, 7, 3, 5)
+    assert base == SimulationOptions()  # a copy: the original is unchanged
+    assert o.option("friction") == 0.3 and o.option("substeps") == 5
+    with pytest.raises(TypeError, match="contact_stiffness"):
+        base.updated(contact_stiffness=1e4)
+    with pytest.raises(TypeError, match="wall_curvature"):
+        base.updated(contact={"wall_curvature": False})
+    with pytest.raises(TypeError, match="newton"):
+        base.updated(newton=ContactParams())
+
+
+@pytest.mark.parametrize("change, error, words", [
+    ({"friction": -0.1}, ValueError, "friction must be a finite number >= 0, got -0.1"),
+    ({"tip_element_length": -1.0}, ValueError, "tip_element_length must be a finite number > 0, got -0.001 m"),
+    ({"max_iterations": 0}, ValueError, "newton.max_iterations must be >= 1, got 0"),
+    ({"max_bisections": 40}, ValueError, "max_bisections must be <= 30, got 40"),
+    ({"substeps": 2.5}, TypeError, "substeps must be an integer, got 2.5"),
+    ({"kinematic_twist": 1}, TypeError, "kinematic_twist must be True or False"),
+    ({"normal_stiffness": "stiff"}, TypeError, "contact.normal_stiffness must be a real number"),
+    ({"substeps": 2**40}, ValueError, "substeps must be an integer within a C int's range"),
+])
+def test_a_bad_option_names_itself(change, error, words):
+    with pytest.raises(error) as e:
+        to_core(SimulationOptions().updated(**change))
+    assert words in str(e.value)
+
+
+def test_step_returns_every_step_stats_field(arch_vessel):
+    sim = make_sim(arch_vessel)
+    st = sim.step(40.0, 0.0)
+    fields = [name for name, attr in vars(_core.StepStats).items() if isinstance(attr, property)]
+    assert sorted(st) == sorted(fields) and len(fields) == 15
+    assert st["newton_iterations"] > 0 and st["seconds_total"] > 0
