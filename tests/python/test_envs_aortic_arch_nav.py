@@ -16,7 +16,7 @@ from gymnasium.utils.env_checker import check_env
 import endoarch.envs as envs
 from endoarch.anatomy import AorticArch
 from endoarch.envs import AorticArchNav, tracking_points, TrackingFrame
-from endoarch.sim import SimulationError
+from endoarch.sim import SimulationError, SimulationOptions
 
 TYPE_I = dict(arch_types=["I"], seeds=[1], width_scale=1.0, height_scale=1.0)
 
@@ -345,10 +345,29 @@ def test_simulation_error_ends_the_episode_cleanly(cache_dir, monkeypatch):
     ({"sim_options": {"friction": 0.2}}, "friction"),
     ({"max_insertion_force": -1.0}, "max_insertion_force"),
     ({"sim_options": {"max_insertion_force": 0.0}}, "max_insertion_force"),
+    ({"sim_options": SimulationOptions().updated(friction=0.3)}, "friction"),
+    ({"sim_options": {"substeps": 0}}, "substeps"),
+    ({"sim_options": {"substeps": "many"}}, "substeps"),
+    ({"sim_options": {"contact_stiffness": 1e4}}, "contact_stiffness"),
+    ({"sim_options": ["substeps", 4]}, "sim_options"),
 ])
 def test_bad_arguments_raise_value_errors_naming_them(kwargs, name):
     with pytest.raises(ValueError, match=name):
         AorticArchNav(**kwargs)
+
+
+def test_the_env_passes_its_simulation_options_down(cache_dir):
+    # The env's own keywords and sim_options (a dict or a SimulationOptions) make one
+    # SimulationOptions, which the simulation is built with.
+    for given in ({"substeps": 3}, SimulationOptions(substeps=3)):
+        env = make(cache_dir, friction=0.2, max_translation_speed=30.0, sim_options=given)
+        assert env.sim_options == SimulationOptions(substeps=3, max_translation_speed=30.0,
+                                                    max_insertion_force=0.0).updated(friction=0.2)
+        env.reset(seed=0)
+        core = env.sim._core.options
+        assert (core.substeps, core.contact.friction, core.max_translation_speed, core.max_insertion_force) == (
+            3, 0.2, 0.03, 0.0)
+        env.close()
 
 
 def test_bad_geometry_combination():

@@ -173,6 +173,23 @@ def test_presets_and_overrides():
         apply_overrides(cfg, ["max_insertion_force=-1"])
 
 
+def test_config_sim_options_reach_the_environment(tmp_path):
+    cfg = apply_overrides(preset("quick"), ["sim_options={'substeps': 3, 'curvature_range': 0.5}"])
+    assert cfg.env_kwargs()["sim_options"] == cfg.eval_env_kwargs()["sim_options"] == {
+        "substeps": 3, "curvature_range": 0.5}
+    with pytest.raises(ValueError, match="substeps"):
+        apply_overrides(cfg, ["sim_options={'substeps': 0}"])
+    with pytest.raises(ValueError, match="wall_curvature"):
+        apply_overrides(cfg, ["sim_options={'wall_curvature': False}"])
+    with pytest.raises(ValueError, match="friction"):  # a config field of its own
+        apply_overrides(cfg, ["sim_options={'friction': 0.2}"])
+    # a config saved before the field existed loads with none
+    saved = cfg.to_dict()
+    del saved["sim_options"]
+    (tmp_path / "old.json").write_text(json.dumps(saved))
+    assert load_config(tmp_path / "old.json").sim_options == {}
+
+
 def test_gpu_preset_without_a_gpu_is_a_clear_error(tmp_path):
     cfg = apply_overrides(preset("paper-lstm"), [f"runs_dir='{tmp_path}'", "device='cuda:0'"])
     if torch.cuda.is_available():

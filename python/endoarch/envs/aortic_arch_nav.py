@@ -19,7 +19,8 @@ import numpy as np
 from gymnasium import spaces
 
 from endoarch.anatomy import AorticArch, GeometryDistribution
-from endoarch.sim import Simulation, SimulationError, VesselMesh, WireSpec
+from endoarch.sim import Simulation, SimulationError, SimulationOptions, VesselMesh, WireSpec
+from endoarch.sim.options import to_core
 
 from .evalset import EvalSet, as_evalset
 from .observation import TrackingFrame, observation_vector, tracking_points
@@ -36,6 +37,10 @@ SUCCESS_BONUS = 1.0
 # wire pushed on would only press against an artificial cap.
 VESSEL_END_MARGIN = 1.0
 VESSEL_END_MIN_INSERTED = 10.0
+# The simulation options the env sets from its own keywords (their defaults are the Simulation's,
+# but max_insertion_force's, which is the paper's kinematic insertion).
+_ENV_OPTIONS = ("friction", "max_translation_speed", "max_rotation_speed", "max_insertion_force")
+_SIM_DEFAULTS = SimulationOptions()
 
 
 def open_vessel_ends(arch) -> dict[str, tuple[np.ndarray, float]]:
@@ -258,6 +263,11 @@ class AorticArchNav(gym.Env):
     deeper than ~20 mm past an ostium stay out of reach. ``info["insertion_force"]`` and the
     wall forces report what the kinematic insertion takes.
 
+    **Simulation** (``sim_options``): a :class:`~endoarch.sim.SimulationOptions` or a dict of
+    its fields by name (mm, ``SimulationOptions.updated``) for everything else the simulation
+    takes; ``friction``, the speed limits and ``max_insertion_force`` are the env's own keywords
+    (``env.sim_options`` holds the result).
+
     **Geometry** (``geometry``): ``None`` (the paper's training distribution:
     ``GeometryDistribution.paper()``, six types, all seeds, width/height scale 0.7-1.3,
     diameter scale 0.75), a :class:`GeometryDistribution` or its ``to_dict()``, an
@@ -294,14 +304,14 @@ class AorticArchNav(gym.Env):
     def __init__(self, geometry=None, *, arch_types: Sequence[str] | None = None,
                  seeds: Sequence[int] | None = None, width_scale=None, height_scale=None,
                  diameter_scale=None, seed_range=None, geometry_change_interval: int = 1,
-                 target_branches: Sequence[str] | None = None, friction: float = 0.1,
-                 max_insertion_force: float = 0.0,
-                 control_frequency: float = 7.5, max_translation_speed: float = 40.0,
-                 max_rotation_speed: float = 3.14, mode: str = "train",
+                 target_branches: Sequence[str] | None = None,
+                 friction: float = _SIM_DEFAULTS.contact.friction, max_insertion_force: float = 0.0,
+                 control_frequency: float = 7.5, max_translation_speed: float = _SIM_DEFAULTS.max_translation_speed,
+                 max_rotation_speed: float = _SIM_DEFAULTS.max_rotation_speed, mode: str = "train",
                  max_episode_steps: int | None = None, target_threshold: float = 5.0,
                  cache_dir=None, state3d: bool = False, random_start_rotation: bool = False,
                  render_mode: str | None = None, render_size: tuple[int, int] = (256, 256),
-                 sim_options: dict | None = None, wire_spec=None, evalset=None):
+                 sim_options: SimulationOptions | dict | None = None, wire_spec=None, evalset=None):
         super().__init__()
         # ---- validation: every bad value raises a ValueError that names its keyword
         self.friction = _positive("friction", friction, allow_zero=True)
@@ -327,13 +337,20 @@ class AorticArchNav(gym.Env):
         if len(size) != 2 or min(size) < 16:
             raise ValueError(f"render_size must be (height, width) with both >= 16, got {render_size!r}")
         self.render_size = size
-        if sim_options is not None and not isinstance(sim_options, dict):
-            raise ValueError(f"sim_options must be a dict of Simulation keyword arguments, got {sim_options!r}")
-        self.sim_options = dict(sim_options or {})
-        bad = {"friction", "max_translation_speed", "max_rotation_speed",
-               "max_insertion_force"} & set(self.sim_options)
+        if sim_options is None or isinstance(sim_options, (dict, SimulationOptions)):
+            given = sim_options if isinstance(sim_options, SimulationOptions) else None
+            bad = ({n for n in _ENV_OPTIONS if given.option(n) != _SIM_DEFAULTS.option(n)} if given
+                   else set(_ENV_OPTIONS) & set(sim_options or {}))
+        else:
+            raise ValueError(f"sim_options must be a SimulationOptions or a dict of its fields, got {sim_options!r}")
         if bad:
             raise ValueError(f"sim_options must not set {sorted(bad)}: use the env's own keywords")
+        try:
+            self.sim_options = (given or _SIM_DEFAULTS.updated(**(sim_options or {}))).updated(
+                **{n: getattr(self, n) for n in _ENV_OPTIONS})
+            to_core(self.sim_options)  # a bad option fails here, naming it, not at the first reset
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"sim_options: {e}") from None
         if target_branches is not None:
             target_branches = (target_branches,) if isinstance(target_branches, str) else tuple(target_branches)
             if not target_branches:
@@ -489,9 +506,7 @@ class AorticArchNav(gym.Env):
                 self.wire_spec = WireSpec.jtip_paper()
             # Building a Simulation on a cached vessel is sub-millisecond (its field is kept).
             self.sim = Simulation(self.wire_spec, vessel, arch.insertion_point, arch.insertion_direction,
-                                  friction=self.friction, max_translation_speed=self.max_translation_speed,
-                                  max_rotation_speed=self.max_rotation_speed,
-                                  max_insertion_force=self.max_insertion_force, **self.sim_options)
+                                  self.sim_options)
             self._frame = TrackingFrame(arch)
             self._renderer = None
         self._key, self.arch, self._vessel = key, arch, vessel

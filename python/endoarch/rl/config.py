@@ -15,6 +15,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from endoarch.sim import SimulationOptions
+from endoarch.sim.options import to_core
+
 
 @dataclass
 class TrainConfig:
@@ -39,11 +42,16 @@ class TrainConfig:
     """Vessel diameter scale (the paper's training set uses 0.75)."""
     target_branches: list[str] | None = None
     """Restrict targets to these branches (None: every supra-aortic branch)."""
-    friction: float = 0.1
-    """Coulomb wall friction coefficient."""
+    friction: float = SimulationOptions().contact.friction
+    """Coulomb wall friction coefficient (the environment's ``friction``; default: the
+    simulation's)."""
     max_insertion_force: float = 0.0
     """Push limit at the insertion point (N); 0 (default) = kinematic insertion, as the paper's
     simulator; 2 = a hand's push (deep branch targets need 5-30 N: see ``AorticArchNav``)."""
+    sim_options: dict[str, Any] = field(default_factory=dict)
+    """Further simulation options by their ``endoarch.sim.SimulationOptions`` names (mm), e.g.
+    ``{"substeps": 4}``: the environment's ``sim_options`` (friction and max_insertion_force are
+    the fields above)."""
     max_episode_steps: int = 150
     """Training episode length in control steps (paper: 150 = 20 s at 7.5 Hz)."""
     geometry_cache_size: int = 8
@@ -258,6 +266,15 @@ class TrainConfig:
                              f"got {self.num_workers}")
         from .ray_backend import parse_address  # checks the form only: Ray itself is not imported
         parse_address(self.ray_address)
+        if not isinstance(self.sim_options, dict):
+            raise ValueError(f"sim_options must be a dict of simulation options, got {self.sim_options!r:.200}")
+        taken = {"friction", "max_insertion_force"} & set(self.sim_options)
+        if taken:
+            raise ValueError(f"sim_options must not set {sorted(taken)}: they are config fields of their own")
+        try:
+            to_core(SimulationOptions().updated(**self.sim_options))
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"sim_options: {e}") from None
         if not float(self.max_insertion_force) >= 0:
             raise ValueError(f"max_insertion_force must be >= 0 (0 = kinematic), got {self.max_insertion_force!r}")
         return self
@@ -284,7 +301,8 @@ class TrainConfig:
                 "seed_range": None if self.seed_range is None else [int(x) for x in self.seed_range],
                 "geometry_change_interval": int(self.geometry_change_interval),
                 "target_branches": self.target_branches, "friction": self.friction,
-                "max_insertion_force": float(self.max_insertion_force), "mode": "train", "max_episode_steps": self.max_episode_steps}
+                "max_insertion_force": float(self.max_insertion_force), "sim_options": dict(self.sim_options),
+                "mode": "train", "max_episode_steps": self.max_episode_steps}
 
     def eval_env_kwargs(self) -> dict[str, Any]:
         kw = self.env_kwargs()
