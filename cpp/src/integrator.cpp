@@ -2,7 +2,6 @@
 
 #include <chrono>
 #include <cmath>
-#include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <type_traits>
@@ -136,10 +135,10 @@ void RodSystem::reset_to_rest() {
 void RodSystem::restore_state(const RodState& s, const std::vector<ContactState>& contacts) {
   const size_t n = static_cast<size_t>(model_.num_nodes);
   if (s.position.size() != n || s.orientation.size() != n || s.velocity.size() != n ||
-      s.angular_velocity.size() != n || contacts.size() != points_.size())
+      s.angular_velocity.size() != n || contacts.size() != wall_contact_.points.size())
     throw std::invalid_argument("snapshot does not belong to this rod (node or collision point count differs)");
   state_ = s;
-  contact_ = contacts;
+  wall_contact_.states = contacts;
   forget_regularisation();
 }
 
@@ -251,75 +250,19 @@ void RodSystem::set_node_velocity(int node, const Vec3& velocity, const Vec3& an
 
 void RodSystem::set_wall(std::shared_ptr<const Wall> wall, const ContactParams& params,
                          std::vector<CollisionPoint> points) {
-  params.validate();
-  for (const auto& c : points)
-    if (c.element < 0 || c.element >= model_.num_elements() || !(c.t >= 0.0 && c.t <= 1.0) || !(c.radius >= 0.0))
-      throw std::invalid_argument("collision point out of range (element, t in [0, 1], radius >= 0)");
-  wall_ = std::move(wall);
-  contact_params_ = params;
-  points_ = std::move(points);
-  contact_.assign(points_.size(), ContactState());
-  samples_.assign(points_.size(), WallSample{0.0, Vec3::Zero(), false});
-  sample_point_.assign(points_.size(), Vec3::Constant(std::numeric_limits<double>::quiet_NaN()));  // none yet
-  multiplier_backup_.assign(points_.size(), 0.0);
-  point_abscissa_.resize(points_.size());
-  for (size_t k = 0; k < points_.size(); ++k) {
-    const int e = points_[k].element;
-    point_abscissa_[k] = model_.abscissa[e] + points_[k].t * (model_.abscissa[e + 1] - model_.abscissa[e]);
-  }
+  assign_wall(wall_contact_, std::move(wall), params, std::move(points), model_);
+  multiplier_backup_.assign(wall_contact_.points.size(), 0.0);
 }
 
-void RodSystem::reset_contact_state() { contact_.assign(points_.size(), ContactState()); }
+void RodSystem::reset_contact_state() { wall_contact_.states.assign(wall_contact_.points.size(), ContactState()); }
 
-Vec3 RodSystem::collision_point_position(int k) const {
-  const CollisionPoint& c = points_[k];
-  return (1.0 - c.t) * state_.position[c.element] + c.t * state_.position[c.element + 1];
-}
+Vec3 RodSystem::collision_point_position(int k) const { return point_position(wall_contact_.points[k], state_.position); }
 
-// The wall sample w taken at p as point k's expansion (contact.hpp). lin_point is kept even
-// without a wall within reach: it is also the reference of follow_contacts' motion test.
-void RodSystem::set_linearisation(size_t k, const Vec3& p, const WallSample& w) {
-  ContactState& st = contact_[k];
-  st.lin_point = p;
-  st.lin_valid = w.valid;
-  // far_outside(q) needs a distance below -outside_reach() at q, and the distance is 1-Lipschitz
-  st.lin_reach = wall_->outside_reach() + std::max(0.0, wall_->distance_lower_bound(w));
-  if (!w.valid) return;
-  st.lin_normal = w.normal;
-  st.lin_distance = w.distance;
-  // only near the wall: the curvature takes four more samples
-  if (contact_params_.curvature_range > 0.0 && w.distance - points_[k].radius < contact_params_.curvature_range)
-    st.lin_curvature = wall_->curvature(p, w.normal);
-  else st.lin_curvature.setZero();
-}
-
-double RodSystem::expanded_gap(size_t k, const Vec3& p, Vec3* gradient) const {
-  const ContactState& st = contact_[k];
-  const Vec3 d = p - st.lin_point;
-  const Vec3 kd = st.lin_curvature * d;
-  if (gradient) *gradient = st.lin_normal + kd;
-  return st.lin_distance + st.lin_normal.dot(d) + 0.5 * d.dot(kd) - points_[k].radius;
-}
-
-int RodSystem::linearise_contacts() {
-  int escaped = 0;
-  for (size_t k = 0; k < points_.size(); ++k) {
-    ContactState& st = contact_[k];
-    st.lin_valid = false;
-    if (!point_in_contact_range(k)) continue;
-    const Vec3 p = collision_point_position(static_cast<int>(k));
-    // The last substep's final wall check sampled the points where this one starts: the same
-    // query (the wall is immutable), so its answer is reused when the position is the same.
-    const WallSample w = sample_point_[k] == p ? samples_[k] : wall_->sample(p);
-    set_linearisation(k, p, w);
-    if (!w.valid && w.distance < 0.0) ++escaped;  // outside the mesh, beyond the band
-  }
-  return escaped;
-}
+void RodSystem::contacts(std::vector<ContactRecord>& out) const { contact_records(wall_contact_, out); }
 
 void RodSystem::scatter_contact_terms(size_t k, const Vec3& g, const Mat3* h, double scale) {
   // Clamped nodes' rows are skipped: the assembly sets them itself (and a follow leaves them so).
-  const CollisionPoint& c = points_[k];
+  const CollisionPoint& c = wall_contact_.points[k];
   const int e = c.element, b0 = first_;
   const double w0 = 1.0 - c.t, w1 = c.t;
   if (!clamped_[e]) {
@@ -349,13 +292,15 @@ int RodSystem::follow_contacts(bool update_assembly, double& merit_change) {
   constexpr double kFollowDistance = 1.5e-3;
   int changed = 0;
   bool stale = false;
+  WallContact& wc = wall_contact_;
   Vec3 g;
   Mat3 h;
   // one point's terms, added with the sign given
   const auto add_terms = [&](size_t k, const Vec3& p, double sign) {
-    const double e0 = contact_potential(static_cast<int>(k), p, &g, update_assembly ? &h : nullptr);
+    const double e0 = contact_potential(wc.states[k], wc.params, wc.points[k].radius, p, &g,
+                                        update_assembly ? &h : nullptr);
     if (!update_assembly || e0 == 0.0) return e0;
-    const int e = points_[k].element;
+    const int e = wc.points[k].element;
     if (fixed_dofs_[e] || fixed_dofs_[e + 1]) {
       stale = true;
       return e0;
@@ -363,198 +308,24 @@ int RodSystem::follow_contacts(bool update_assembly, double& merit_change) {
     scatter_contact_terms(k, g, &h, sign);
     return e0;
   };
-  for (size_t k = 0; k < points_.size(); ++k) {
-    if (!point_in_contact_range(k)) continue;
-    ContactState& st = contact_[k];
-    const Vec3 p = collision_point_position(static_cast<int>(k));
+  for (size_t k = 0; k < wc.points.size(); ++k) {
+    if (!wc.in_range(k, first_)) continue;
+    ContactState& st = wc.states[k];
+    const double radius = wc.points[k].radius;
+    const Vec3 p = point_position(wc.points[k], state_.position);
     if ((p - st.lin_point).squaredNorm() < kFollowDistance * kFollowDistance) continue;
-    const WallSample w = wall_->sample(p);
+    const WallSample w = wc.wall->sample(p);
     // invalid: far inside (no wall within reach) or escaped (caught by the final check)
     if (!(w.valid || st.lin_valid)) {
-      set_linearisation(k, p, w);  // (no potential before or after)
+      set_linearisation(st, *wc.wall, wc.params, radius, p, w);  // (no potential before or after)
       continue;
     }
     ++changed;
     const double before = add_terms(k, p, -1.0);
-    set_linearisation(k, p, w);
+    set_linearisation(st, *wc.wall, wc.params, radius, p, w);
     merit_change += add_terms(k, p, 1.0) - before;
   }
   return stale ? -changed : changed;
-}
-
-int RodSystem::relinearise_missed(double penetration_tolerance, int& escaped) {
-  // Points the linearisation got wrong: not linearised but now near or beyond the wall, or
-  // linearised but now penetrating the true wall by more than the tolerance (they slid along
-  // the tangent plane past a curved or branching wall). They are re-linearised where they are
-  // now; the others keep their planes, so the next solve starts converged for them.
-  int missed = 0;
-  escaped = 0;
-  for (size_t k = 0; k < points_.size(); ++k) {
-    if (!point_in_contact_range(k)) continue;
-    ContactState& st = contact_[k];
-    const Vec3 p = collision_point_position(static_cast<int>(k));
-    const WallSample w = wall_->sample(p);
-    samples_[k] = w;
-    sample_point_[k] = p;
-    const double gap = w.distance - points_[k].radius;
-    const bool out = !w.valid && w.distance < 0.0;
-    // (A point through the wall that its expansion places there too is pressed in by the penalty
-    // within the substep, not misdescribed: a new expansion at the same place would change nothing.)
-    if (!(out || (!st.lin_valid && w.valid && gap < contact_params_.alarm_distance) ||
-          (st.lin_valid && w.valid && gap < -penetration_tolerance &&
-           expanded_gap(k, p, nullptr) - gap > penetration_tolerance)))
-      continue;
-    ++missed;
-    escaped += out ? 1 : 0;
-    set_linearisation(k, p, w);
-  }
-  return missed;
-}
-
-bool RodSystem::trial_tunnels() const {
-  // Only points that moved farther than the wall's outside reach plus their distance from the
-  // wall since their linearisation can have got beyond it (ContactState::lin_reach); a distance
-  // test for the others (measured: 70% fewer field samples here than with the reach alone, 2% of
-  // the step).
-  // A point already beyond it in the current iterate (the predictor can put it there) does not
-  // count: no trial could help that.
-  for (size_t k = 0; k < points_.size(); ++k) {
-    if (!point_in_contact_range(k)) continue;
-    const CollisionPoint& c = points_[k];
-    const Vec3 p = (1.0 - c.t) * trial_x_[c.element] + c.t * trial_x_[c.element + 1];
-    const double reach = contact_[k].lin_reach;
-    if ((p - contact_[k].lin_point).squaredNorm() < reach * reach) continue;
-    if (wall_->far_outside(p) && !wall_->far_outside(collision_point_position(static_cast<int>(k)))) return true;
-  }
-  return false;
-}
-
-int RodSystem::raise_pressed_multipliers(double penetration_tolerance) {
-  // The multiplier carries what the penalty alone would press in: a contact whose force grew by
-  // more than k_n * tolerance within one substep ends that deep in the wall. One update of its
-  // multiplier (lambda <- max(0, lambda - k_n g)) and a re-solve from the converged state (a few
-  // iterations) replaces failing the substep and bisecting it (two more full solves).
-  const double kn = contact_params_.normal_stiffness;
-  int raised = 0;
-  for (size_t k = 0; k < points_.size(); ++k) {
-    if (!point_in_contact_range(k)) continue;
-    ContactState& st = contact_[k];
-    const WallSample& w = samples_[k];
-    if (!st.lin_valid || !w.valid || w.distance - points_[k].radius >= -penetration_tolerance) continue;
-    const double fn = st.multiplier - kn * expanded_gap(k, collision_point_position(static_cast<int>(k)), nullptr);
-    if (fn <= st.multiplier) continue;
-    st.multiplier = fn;
-    ++raised;
-  }
-  return raised;
-}
-
-int RodSystem::penetrating_points(double penetration_tolerance, bool sampled) const {
-  // Points really through the wall: beyond the distance field's reach outside, or deeper than the
-  // tolerance (points that only came within the alarm distance are not counted).
-  int through = 0;
-  for (size_t k = 0; k < points_.size(); ++k) {
-    if (!point_in_contact_range(k)) continue;
-    const WallSample w = sampled ? samples_[k] : wall_->sample(collision_point_position(static_cast<int>(k)));
-    if ((!w.valid && w.distance < 0.0) || (w.valid && w.distance - points_[k].radius < -penetration_tolerance))
-      ++through;
-  }
-  return through;
-}
-
-double RodSystem::contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const {
-  const ContactState& st = contact_[k];
-  if (grad) grad->setZero();
-  if (hess) hess->setZero();
-  if (!st.lin_valid) return 0.0;
-  const double kn = contact_params_.normal_stiffness;
-  const Vec3& n = st.lin_normal;
-  double energy = 0.0;
-  // Normal: max(0, lambda - k_n g)^2 / (2 k_n) with the expanded gap.
-  Vec3 dg;
-  const double gap = expanded_gap(static_cast<size_t>(k), p, &dg);
-  const double fn = std::max(0.0, st.multiplier - kn * gap);
-  if (fn > 0.0) {
-    energy += 0.5 * fn * fn / kn;
-    if (grad) *grad -= fn * dg;
-    if (hess) *hess += kn * dg * dg.transpose() - fn * st.lin_curvature;
-  }
-  // Friction with the lagged normal force of the previous step.
-  const double mu_fn = contact_params_.friction * st.normal_force;
-  if (mu_fn > 0.0 && st.has_anchor) {
-    const double kt = contact_params_.tangential_stiffness;
-    const Mat3 pt = Mat3::Identity() - n * n.transpose();
-    const Vec3 u = pt * (p - st.anchor);
-    const double un = u.norm();
-    if (kt * un <= mu_fn) {  // stick
-      energy += 0.5 * kt * un * un;
-      if (grad) *grad += kt * u;
-      if (hess) *hess += kt * pt;
-    } else {  // slip
-      energy += mu_fn * (un - 0.5 * mu_fn / kt);
-      const Vec3 dir = u / un;
-      if (grad) *grad += mu_fn * dir;
-      if (hess) *hess += (mu_fn / un) * (pt - dir * dir.transpose());
-    }
-  }
-  return energy;
-}
-
-void RodSystem::update_contact_state(bool move_anchors, bool sampled) {
-  // After a converged solve: multiplier update with the linearised gap the solve used, the
-  // normal force, the anchor return mapping, and the outputs (with the true gap).
-  const double kn = contact_params_.normal_stiffness;
-  const double kt = contact_params_.tangential_stiffness;
-  for (size_t k = 0; k < points_.size(); ++k) {
-    ContactState& st = contact_[k];
-    if (!point_in_contact_range(k)) {
-      st = ContactState();
-      continue;
-    }
-    const Vec3 p = collision_point_position(static_cast<int>(k));
-    const WallSample w = sampled ? samples_[k] : wall_->sample(p);
-    st.position = p;
-    st.gap = w.distance - points_[k].radius;
-    st.normal = st.lin_valid ? st.lin_normal : w.normal;
-    double fn = 0.0;
-    if (st.lin_valid) {
-      fn = std::max(0.0, st.multiplier - kn * expanded_gap(k, p, nullptr));
-    }
-    st.multiplier = fn;
-    st.normal_force = fn;
-    st.active = fn > 0.0 || (w.valid && st.gap < contact_params_.alarm_distance);
-    st.tangential_force.setZero();
-    if (fn > 0.0) {
-      if (!st.has_anchor) {
-        // a new contact sticks where it began (the linearisation point is the start of the step)
-        st.anchor = st.lin_valid ? st.lin_point : p;
-        st.has_anchor = true;
-      }
-      const Mat3 pt = Mat3::Identity() - st.normal * st.normal.transpose();
-      const Vec3 u = pt * (p - st.anchor);
-      const double mu_fn = contact_params_.friction * fn;
-      Vec3 force = -kt * u;  // on the wire
-      if (force.norm() > mu_fn) {
-        force *= mu_fn / force.norm();
-        // slip: the anchor follows so that the force is on the cone (in static contact rounds
-        // only once the rounds have settled, so a round run with a lagged normal force cannot
-        // turn a sticking contact into a sliding one)
-        if (move_anchors) st.anchor = p + force / kt;
-      }
-      st.tangential_force = force;
-    } else {
-      st.has_anchor = false;
-    }
-  }
-}
-
-void RodSystem::contacts(std::vector<ContactRecord>& out) const {
-  out.clear();
-  for (size_t k = 0; k < contact_.size(); ++k) {
-    const ContactState& st = contact_[k];
-    if (!st.active) continue;
-    out.push_back({static_cast<int>(k), st.position, st.normal, st.normal_force, st.tangential_force, st.gap});
-  }
 }
 
 bool RodSystem::assemble(double dt, double load_scale, bool with_hessian, double* merit_out) {
@@ -624,12 +395,13 @@ bool RodSystem::assemble(double dt, double load_scale, bool with_hessian, double
     }
   }
   for (; e < n - 1; ++e) one_element(e);
-  if (wall_) {
+  if (const WallContact& wc = wall_contact_; wc.wall) {
     Vec3 g;
     Mat3 h;
-    for (size_t k = 0; k < points_.size(); ++k) {
-      if (!point_in_contact_range(k) || !contact_[k].lin_valid) continue;  // no wall within reach: no potential
-      const double e0 = contact_potential(static_cast<int>(k), collision_point_position(static_cast<int>(k)), &g,
+    for (size_t k = 0; k < wc.points.size(); ++k) {
+      if (!wc.in_range(k, first_) || !wc.states[k].lin_valid) continue;  // no wall within reach: no potential
+      const double e0 = contact_potential(wc.states[k], wc.params, wc.points[k].radius,
+                                          point_position(wc.points[k], state_.position), &g,
                                           with_hessian ? &h : nullptr);
       energy += e0;
       if (e0 != 0.0) scatter_contact_terms(k, g, with_hessian ? &h : nullptr, 1.0);
@@ -826,11 +598,11 @@ double RodSystem::merit(double dt, double load_scale, const std::vector<Vec3>& x
     element_strain(element(e), x[e], q[e], x[e + 1], q[e + 1], st);
     phi += st.energy;
   }
-  if (wall_)
-    for (size_t k = 0; k < points_.size(); ++k) {
-      const CollisionPoint& c = points_[k];
-      if (!point_in_contact_range(k) || !contact_[k].lin_valid) continue;  // no wall within reach: no potential
-      phi += contact_potential(static_cast<int>(k), (1.0 - c.t) * x[c.element] + c.t * x[c.element + 1], nullptr, nullptr);
+  if (const WallContact& wc = wall_contact_; wc.wall)
+    for (size_t k = 0; k < wc.points.size(); ++k) {
+      if (!wc.in_range(k, first_) || !wc.states[k].lin_valid) continue;  // no wall within reach: no potential
+      phi += contact_potential(wc.states[k], wc.params, wc.points[k].radius, point_position(wc.points[k], x), nullptr,
+                               nullptr);
     }
   for (int i = first_; i < n; ++i) add_node_potential(phi, i, dt, load_scale, x[i], q[i], theta[i]);
   return phi;
@@ -956,7 +728,10 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     // without enough decrease: points not linearised (far from the wall when sampled) feel no
     // contact potential, and an iterate could otherwise fling them tens of millimetres outside
     // (measured during snaps), where every wall query falls back to exact FCL distances.
-    const auto tunnels = [&] { return wall_ && dt > 0.0 && timed(report.seconds_wall, [&] { return trial_tunnels(); }); };
+    const auto tunnels = [&] {
+      return wall_contact_.wall && dt > 0.0 &&
+             timed(report.seconds_wall, [&] { return trial_tunnels(wall_contact_, trial_x_, state_.position, first_); });
+    };
     // The trials follow the rotated chords where that applies, scaled back by halves along that
     // path (the straight full step after a rejected chord-following one was never accepted:
     // 0 of 2958 in bench/step_timing.py).
@@ -1007,7 +782,7 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     // Dynamic steps follow the wall with the points that slid far: the potential changed, so
     // the merit and (when it is the accepted trial's) the assembly are updated, and the iteration
     // goes on.
-    if (dt > 0.0 && wall_) {
+    if (dt > 0.0 && wall_contact_.wall) {
       double merit_change = 0.0;
       const bool update = assembled && options.update_followed_contacts;
       const int followed = timed(report.seconds_wall, [&] { return follow_contacts(update, merit_change); });
@@ -1047,33 +822,34 @@ SolveReport RodSystem::solve_static(int load_steps, const NewtonOptions& options
   if (load_steps < 1) throw std::invalid_argument("load_steps must be >= 1, got " + std::to_string(load_steps));
   SolveReport report;
   const RodState backup = state_;
-  const std::vector<ContactState> contact_backup = contact_;
+  const std::vector<ContactState> contact_backup = wall_contact_.states;
   for (int i = 0; i < model_.num_nodes; ++i)
     clamp_start_[i] = Pose{state_.position[i], state_.orientation[i]};
   step_start_x_ = state_.position;  // reference of the force potential
+  const bool wall = wall_contact_.wall != nullptr;
   for (int k = 1; k <= load_steps; ++k) {
     const double lambda = static_cast<double>(k) / load_steps;
     apply_clamps(lambda);
     // With contact, repeat the solve with updated multipliers until the gaps settle.
-    const int rounds = wall_ ? 30 : 1;
+    const int rounds = wall ? 30 : 1;
     for (int round = 0; round < rounds; ++round) {
       step_start_q_ = state_.orientation;  // moment potential: rotation since the load step began
       for (auto& t : theta_acc_) t.setZero();
-      if (wall_ && linearise_contacts() > 0) report.status = SolveStatus::LeftLumen;
+      if (wall && linearise_contacts(wall_contact_, state_.position, first_) > 0) report.status = SolveStatus::LeftLumen;
       else report.status = newton(0.0, lambda, options, report);
       if (!report.ok()) {
         state_ = backup;
-        contact_ = contact_backup;
+        wall_contact_.states = contact_backup;
         return report;
       }
-      if (!wall_) break;
-      update_contact_state(false);
+      if (!wall) break;
+      update_contact_state(wall_contact_, state_.position, first_, false, false);
       double worst = 0.0;
-      for (const auto& c : contact_)
+      for (const auto& c : wall_contact_.states)
         if (c.normal_force > 0.0) worst = std::max(worst, std::abs(c.gap));
       if (worst < 1e-7) break;  // contact gaps within 0.1 um of closure
     }
-    if (wall_) update_contact_state(true);
+    if (wall) update_contact_state(wall_contact_, state_.position, first_, true, false);
     report.load_steps = k;
   }
   for (auto& v : state_.velocity) v.setZero();
@@ -1095,7 +871,8 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   const int n = model_.num_nodes;
   start_increment();
   // The wall, linearised at the start-of-step positions.
-  if (wall_ && timed(report.seconds_wall, [&] { return linearise_contacts(); }) > 0) {
+  const bool wall = wall_contact_.wall != nullptr;
+  if (wall && timed(report.seconds_wall, [&] { return linearise_contacts(wall_contact_, state_.position, first_); }) > 0) {
     report.status = SolveStatus::LeftLumen;
     return report;
   }
@@ -1145,16 +922,17 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   // The multipliers may rise within the step (raise_pressed_multipliers): kept to be put back if
   // the step fails, so that a failed step changes nothing.
   bool sampled = false;
-  if (wall_)
-    for (size_t k = 0; k < contact_.size(); ++k) multiplier_backup_[k] = contact_[k].multiplier;
-  for (int round = 0; wall_ && report.ok() && round < kRelinearisations; ++round) {
+  std::vector<ContactState>& states = wall_contact_.states;
+  if (wall)
+    for (size_t k = 0; k < states.size(); ++k) multiplier_backup_[k] = states[k].multiplier;
+  for (int round = 0; wall && report.ok() && round < kRelinearisations; ++round) {
     int escaped = 0;
-    if (timed(report.seconds_wall, [&] { return relinearise_missed(5e-5, escaped); }) == 0) {
+    if (timed(report.seconds_wall, [&] { return relinearise_missed(wall_contact_, state_.position, first_, 5e-5, escaped); }) == 0) {
       sampled = true;
       // Pressed in by the penalty beyond the final check's tolerance: raise their multipliers and
       // solve again, a few iterations from the converged state, instead of failing the substep
       // and bisecting it (two more full solves); StepStats::multiplier_updates counts them.
-      if (round + 1 < kRelinearisations && raise_pressed_multipliers(1e-4) > 0) {
+      if (round + 1 < kRelinearisations && raise_pressed_multipliers(wall_contact_, state_.position, first_, 1e-4) > 0) {
         ++report.multiplier_updates;
         sampled = false;
         report.status = newton(dt, 1.0, options, report);
@@ -1166,12 +944,13 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     else report.status = newton(dt, 1.0, options, report);
   }
   // Still through the wall by more than 0.1 mm: the step fails (the caller retries shorter ones).
-  if (wall_ && report.ok() && timed(report.seconds_wall, [&] { return penetrating_points(1e-4, sampled); }) > 0)
+  if (wall && report.ok() &&
+      timed(report.seconds_wall, [&] { return penetrating_points(wall_contact_, state_.position, first_, 1e-4, sampled); }) > 0)
     report.status = SolveStatus::LeftLumen;
   if (!report.ok()) {
     state_ = step_backup_;
-    if (wall_)
-      for (size_t k = 0; k < contact_.size(); ++k) contact_[k].multiplier = multiplier_backup_[k];
+    if (wall)
+      for (size_t k = 0; k < states.size(); ++k) states[k].multiplier = multiplier_backup_[k];
     return report;
   }
   report.load_steps = 1;
@@ -1179,7 +958,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     state_.velocity[i] = (state_.position[i] - step_start_x_[i]) / dt;
     state_.angular_velocity[i] = theta_acc_[i] / dt;
   }
-  if (wall_) timed(report.seconds_wall, [&] { update_contact_state(true, sampled); });
+  if (wall) timed(report.seconds_wall, [&] { update_contact_state(wall_contact_, state_.position, first_, true, sampled); });
   state_.time += dt;
   return report;
 }

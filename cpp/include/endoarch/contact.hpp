@@ -1,32 +1,8 @@
-// Wire-wall contact: collision points along the wire, the wall as a signed distance (positive
-// inside the lumen), and the per-point incremental contact potential that the Newton solver adds
-// to the rod's (integrator.hpp). SI units.
-//
-// The wall is expanded per point at the start of each substep (as constraint-based solvers
-// linearise it): g(p) = d(p0) + n0 . (p - p0) + (p - p0)^T K0 (p - p0) / 2 - r with the distance
-// d(p0), normal n0 and, for points near the wall, the curvature K0 (the distance's Hessian, the
-// wall's shape operator in the tangent plane) sampled once. Within the substep the potential is
-// then smooth with an exact tangent, and a handful of wall queries per point per substep suffice.
-// The curvature term matters: a tangent plane alone is off by motion^2 / (2 wall radius), 0.05 mm
-// for 1 mm of sliding around a 10 mm lumen, enough to put points through the wall and force a
-// re-linearised solve (with tangent planes alone a large share of all Newton iterations goes to
-// those re-solves; bench/step_timing.py --no-wall-curvature runs that formulation).
-//
-// Normal (Signorini) contact by an augmented Lagrangian: with gap g and multiplier
-// lambda (warm-started from the previous substep, updated lambda <- max(0, lambda - k_n g) after
-// each solve), the potential is max(0, lambda - k_n g)^2 / (2 k_n): force max(0, lambda - k_n g)
-// along the wall normal, stiffness k_n n n^T. The multiplier, not k_n, makes the penetration small.
-//
-// Coulomb friction with a real stick/slip distinction by return mapping (Wriggers / Laursen):
-// each contact keeps an anchor on the wall; u = tangential part of (p - anchor). Trial force
-// k_t |u| <= mu f_n: stick (elastic potential k_t |u|^2 / 2); otherwise slip (potential
-// mu f_n (|u| - mu f_n / (2 k_t)), force mu f_n u/|u|), and after the step the anchor is pulled
-// along so that the force sits on the friction cone. f_n is lagged (the normal force at the start
-// of the substep) so that friction has a potential and Newton stays symmetric.
-//
-// A collision point p = (1 - t) x_e + t x_{e+1} touches only the two nodes of its element, so
-// every contact term lands in the (e, e), (e, e+1), (e+1, e+1) blocks: the system stays
-// block-tridiagonal.
+// Wire-wall contact data: the rigid wall as a signed distance (positive inside the lumen) and its
+// implementations, the contact parameters, the collision points along the wire and the per-point
+// contact state. The mechanics over them (the wall's expansion per point, the normal and friction
+// potential the Newton solver adds to the rod's, the state update after a solve) are in
+// wall_contact.hpp. SI units.
 #pragma once
 
 #include "endoarch/rod.hpp"
@@ -111,7 +87,7 @@ struct ContactParams {
   double normal_stiffness = 1e4;      // N/m
   double tangential_stiffness = 1e4;  // N/m (elastic slip in stick = f_t / k_t)
   double alarm_distance = 0.5e-3;     // points farther than this (plus the motion bound) skip the potential, m
-  // Second-order wall expansion (see above) for points whose gap is below this when the wall is
+  // Second-order wall expansion (wall_contact.hpp) for points whose gap is below this when the wall is
   // sampled for them; 0 = tangent planes only (the simpler formulation, for comparison), m.
   double curvature_range = 1.0e-3;
   void validate() const;

@@ -25,10 +25,10 @@
 #pragma once
 
 #include "endoarch/btd_solver.hpp"
-#include "endoarch/contact.hpp"
 #include "endoarch/element.hpp"
 #include "endoarch/rod.hpp"
 #include "endoarch/sparse_solver.hpp"
+#include "endoarch/wall_contact.hpp"
 
 #include <algorithm>
 #include <string>
@@ -91,7 +91,7 @@ class RodSystem {
   // Snapshots (look-ahead controllers): the state and the contact state of every collision point
   // (multipliers, anchors, last results) are everything a step depends on besides the loads and
   // clamps. restore_state copies bit for bit (set_state renormalises the quaternions).
-  const std::vector<ContactState>& contact_states() const { return contact_; }
+  const std::vector<ContactState>& contact_states() const { return wall_contact_.states; }
   void restore_state(const RodState& state, const std::vector<ContactState>& contacts);
 
   // Loads, world frame, SI. Dead loads: they do not follow the rod.
@@ -123,17 +123,17 @@ class RodSystem {
   SolveReport solve_static(int load_steps, const NewtonOptions& options = NewtonOptions());
   SolveReport step(double dt, const NewtonOptions& options = NewtonOptions());
 
-  // Contact with a rigid wall along the given collision points (contact.hpp). nullptr removes it.
+  // Contact with a rigid wall along the given collision points (wall_contact.hpp). nullptr removes it.
   void set_wall(std::shared_ptr<const Wall> wall, const ContactParams& params,
                 std::vector<CollisionPoint> points);
-  const std::vector<CollisionPoint>& collision_points() const { return points_; }
+  const std::vector<CollisionPoint>& collision_points() const { return wall_contact_.points; }
   // Material abscissa of collision point k (m from the proximal end).
-  double collision_point_abscissa(int k) const { return point_abscissa_[k]; }
+  double collision_point_abscissa(int k) const { return wall_contact_.abscissa[k]; }
   // The contacts of the last step or static solve (points whose gap < alarm distance).
   void contacts(std::vector<ContactRecord>& out) const;
   // Collision points with material abscissa below s_min take no part in contact (the part of
   // an inserted wire that is still outside the body).
-  void set_contact_min_abscissa(double s_min) { contact_min_abscissa_ = s_min; }
+  void set_contact_min_abscissa(double s_min) { wall_contact_.min_abscissa = s_min; }
   // Positions of the collision points (world, m).
   Vec3 collision_point_position(int k) const;
   void reset_contact_state();
@@ -191,31 +191,11 @@ class RodSystem {
   // where they do not apply (more than one clamp, or fixed DOFs); fills chord_step_ from delta_.
   int prepare_chord_trials();
   void chord_following_trial(int root, double alpha);
-  // Contact potential of one point at position p (gradient and Hessian w.r.t. p when asked).
-  double contact_potential(int k, const Vec3& p, Vec3* grad, Mat3* hess) const;
   // Point k's gradient g and (unless null) Hessian h, times scale, into its element's block rows.
   void scatter_contact_terms(size_t k, const Vec3& g, const Mat3* h, double scale);
-  // sampled: samples_ holds the wall at the current positions (no new queries).
-  void update_contact_state(bool move_anchors, bool sampled = false);
-  // Point k's wall expansion (contact.hpp) from the sample w at p, and its gap at p (with the
-  // gap's gradient when asked).
-  void set_linearisation(size_t k, const Vec3& p, const WallSample& w);
-  double expanded_gap(size_t k, const Vec3& p, Vec3* gradient) const;
-  // Sample the wall at the current collision points (start of a substep / contact round).
-  // Returns the number of points outside the lumen beyond the distance field's reach.
-  int linearise_contacts();
-  // Re-linearise the points the substep's wall linearisation got wrong (see integrator.cpp);
-  // returns their number (escaped: how many of them are outside the mesh beyond the field's reach).
-  int relinearise_missed(double penetration_tolerance, int& escaped);
   // Re-sample the wall for points that moved far since their last sample (see integrator.cpp);
   // returns how many linearisations changed (negative: and the assembly could not be updated).
   int follow_contacts(bool update_assembly, double& merit_change);
-  // Points through the wall by more than the tolerance (or beyond the field's reach outside).
-  int penetrating_points(double penetration_tolerance, bool sampled = false) const;
-  // Augmented-Lagrangian update within a substep: points that the penalty presses through the
-  // wall deeper than the tolerance (by samples_) take their current normal force as multiplier.
-  // Returns their number.
-  int raise_pressed_multipliers(double penetration_tolerance);
 
   RodModel model_;
   RodState state_;
@@ -247,22 +227,11 @@ class RodSystem {
   // The shift that last made the Hessian positive definite, kept across steps (see
   // forget_regularisation).
   double last_shift_ = kMinShift;
-  bool trial_tunnels() const;  // a collision point of trial_x_ is far outside the wall
   ElementParams element(int e) const;  // model element with the kinematic twist applied
   // elements e .. e+count-1 for the batched kernels: the model's, or twisted copies in `twisted`
   void batch_params(int e, int count, ElementParams* twisted, const ElementParams** params) const;
-  std::shared_ptr<const Wall> wall_;
-  ContactParams contact_params_;
-  std::vector<CollisionPoint> points_;
-  std::vector<ContactState> contact_;
-  std::vector<WallSample> samples_;  // relinearise_missed's wall samples, per point
-  std::vector<Vec3> sample_point_;   // where each was taken (NaN: none)
+  WallContact wall_contact_;
   std::vector<double> multiplier_backup_;  // the multipliers at the start of a dynamic step
-  std::vector<double> point_abscissa_;
-  double contact_min_abscissa_ = -1.0;
-  bool point_in_contact_range(size_t k) const {
-    return points_[k].element >= first_ && point_abscissa_[k] >= contact_min_abscissa_;
-  }
 };
 
 }  // namespace endoarch
