@@ -1,6 +1,6 @@
 // Wire-wall contact and friction against closed-form answers (the validation cases of
 // docs/physics.md: 7, 8, 9).
-#include "endoarch/integrator.hpp"
+#include "endoarch/rod_system.hpp"
 
 #include <gtest/gtest.h>
 

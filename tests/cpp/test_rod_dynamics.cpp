@@ -1,5 +1,5 @@
 // Backward Euler on a single mode (validation case 10) and dynamic-step sanity.
-#include "endoarch/integrator.hpp"
+#include "endoarch/rod_system.hpp"
 
 #include <Eigen/Eigenvalues>
 #include <gtest/gtest.h>

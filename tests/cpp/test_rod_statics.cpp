@@ -1,6 +1,6 @@
 // Static validation of the rod against closed-form answers (the validation cases of
 // docs/physics.md: 1, 2, 3, 4, 6 and 11) and the block-tridiagonal vs CHOLMOD cross-check.
-#include "endoarch/integrator.hpp"
+#include "endoarch/rod_system.hpp"
 
 #include <gtest/gtest.h>
 

@@ -1,5 +1,5 @@
 // Wire-wall contact mechanics: the per-point incremental contact potential that the Newton solver
-// adds to the rod's (integrator.hpp), the wall's expansion per point, and the contact state's
+// adds to the rod's (rod_system.hpp), the wall's expansion per point, and the contact state's
 // update after a solve, as free functions over the contact data (contact.hpp). SI units.
 //
 // The wall is expanded per point at the start of each substep (as constraint-based solvers

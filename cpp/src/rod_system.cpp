@@ -1,4 +1,4 @@
-#include "endoarch/integrator.hpp"
+#include "endoarch/rod_system.hpp"
 
 #include <chrono>
 #include <cmath>
@@ -256,7 +256,9 @@ void RodSystem::set_wall(std::shared_ptr<const Wall> wall, const ContactParams& 
 
 void RodSystem::reset_contact_state() { wall_contact_.states.assign(wall_contact_.points.size(), ContactState()); }
 
-Vec3 RodSystem::collision_point_position(int k) const { return point_position(wall_contact_.points[k], state_.position); }
+Vec3 RodSystem::collision_point_position(int k) const {
+  return point_position(wall_contact_.points[k], state_.position);
+}
 
 void RodSystem::contacts(std::vector<ContactRecord>& out) const { contact_records(wall_contact_, out); }
 
@@ -927,7 +929,9 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     for (size_t k = 0; k < states.size(); ++k) multiplier_backup_[k] = states[k].multiplier;
   for (int round = 0; wall && report.ok() && round < kRelinearisations; ++round) {
     int escaped = 0;
-    if (timed(report.seconds_wall, [&] { return relinearise_missed(wall_contact_, state_.position, first_, 5e-5, escaped); }) == 0) {
+    const int missed =
+        timed(report.seconds_wall, [&] { return relinearise_missed(wall_contact_, state_.position, first_, 5e-5, escaped); });
+    if (missed == 0) {
       sampled = true;
       // Pressed in by the penalty beyond the final check's tolerance: raise their multipliers and
       // solve again, a few iterations from the converged state, instead of failing the substep
@@ -958,7 +962,8 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     state_.velocity[i] = (state_.position[i] - step_start_x_[i]) / dt;
     state_.angular_velocity[i] = theta_acc_[i] / dt;
   }
-  if (wall) timed(report.seconds_wall, [&] { update_contact_state(wall_contact_, state_.position, first_, true, sampled); });
+  if (wall)
+    timed(report.seconds_wall, [&] { update_contact_state(wall_contact_, state_.position, first_, true, sampled); });
   state_.time += dt;
   return report;
 }
