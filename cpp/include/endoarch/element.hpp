@@ -36,7 +36,7 @@ void element_strain(const ElementParams& p, const Vec3& x0, const Quat& q0, cons
 
 // The element's chord in its midpoint frame, b = R_m^T (x1 - x0), and its linearisation:
 // db = R_m^T (a1 - a0) + db_dtheta (theta0, theta1). The Newton update uses it to move nodes
-// along the rotated chords instead of along straight lines (see integrator.cpp).
+// along the rotated chords instead of along straight lines (see rod_system.cpp).
 struct ElementChord {
   Vec3 b;
   Mat3 rm;

@@ -13,7 +13,7 @@
 #pragma once
 
 #include "endoarch/contact.hpp"
-#include "endoarch/integrator.hpp"
+#include "endoarch/rod_system.hpp"
 
 #include <memory>
 #include <stdexcept>
