@@ -96,7 +96,8 @@ class _GeometryCache:
         return len(self._items)
 
 
-#: 8 geometries: one holds about 60 MB (mesh, triangle tree, the field bricks its episodes read).
+#: 8 geometries: each holds its mesh, triangle tree and the field bricks its episodes read (tens of
+#: MB; ``bench/geometry_timing.py`` measures the resident memory per cached geometry).
 GEOMETRY_CACHE = _GeometryCache(maxsize=8)
 
 
@@ -204,7 +205,7 @@ class AorticArchNav(gym.Env):
     **Vector envs**: works with ``gymnasium.vector.SyncVectorEnv`` and ``AsyncVectorEnv`` in their
     default autoreset mode ``NEXT_STEP`` (the step after an episode ends returns the first
     observation of the next episode); both are tested. Each worker process keeps its own geometry
-    cache (``set_geometry_cache_size``; one geometry holds about 60 MB).
+    cache (``set_geometry_cache_size``; one geometry holds tens of MB).
 
     **Action** ``Box(-1, 1, (2,), float32)``: (translation, rotation) speed commands, scaled by
     ``max_translation_speed`` (mm/s, default 40) and ``max_rotation_speed`` (rad/s, default
@@ -291,8 +292,9 @@ class AorticArchNav(gym.Env):
 
     Meshes are cached on disk under ``cache_dir`` (default: the anatomy package's cache) and
     the simulator's vessel (distance field) per geometry in a process-wide LRU, so episodes
-    on a geometry already seen start in milliseconds; a new one costs about 0.7 s before its
-    first step and its field's bricks as the wire reaches them (``bench/geometry_timing.py``).
+    on a geometry already seen start in milliseconds; a new one costs its meshing and field
+    index before its first step and its field's bricks as the wire reaches them (both measured
+    by ``bench/geometry_timing.py``).
 
     Everything random is drawn from ``self.np_random``: the same ``reset(seed=...)`` and
     actions give the same trajectory. The env pickles (before or after reset; the compiled
