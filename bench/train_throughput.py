@@ -26,8 +26,8 @@ import time
 import numpy as np
 import torch
 
-from endoarch.rl import SAC, Episode, EpisodeReplay, SACSettings, apply_overrides, preset
-from endoarch.rl.collect import ProcessSource
+from endoarch.rl import SAC, Episode, EpisodeReplay, apply_overrides, preset
+from endoarch.rl.collect import ProcessSource, env_spaces
 
 ENV = ["arch_types=['I']", "seeds=[0]", "width_scale=[1.0, 1.0]", "height_scale=[1.0, 1.0]",
        "diameter_scale=1.0"]
@@ -57,9 +57,9 @@ def time_exploration(cfg, sac: SAC, workers: int, seconds: float, learner=None,
     """(exploration steps/s, learner updates/s while exploring or 0)."""
     if backend == "ray":
         from endoarch.rl.ray_backend import RaySource
-        src = RaySource(cfg.env_kwargs(), SACSettings.from_config(cfg), seed=1, num_workers=workers)
+        src = RaySource(cfg.env_kwargs(), cfg, seed=1, num_workers=workers)
     else:
-        src = ProcessSource(cfg.env_kwargs(), SACSettings.from_config(cfg), seed=1, num_workers=workers)
+        src = ProcessSource(cfg.env_kwargs(), cfg, seed=1, num_workers=workers)
     try:
         src.broadcast(sac.actor_weights(), 1, False)
         warm = set()
@@ -102,7 +102,7 @@ def main() -> None:
     for emb in args.embedders:
         cfg = apply_overrides(preset(f"cpu-{emb}"), ENV)
         torch.manual_seed(0)
-        sac = SAC(SACSettings.from_config(cfg))
+        sac = SAC(cfg, *env_spaces(cfg.env_kwargs()), device="cpu")
         ups = time_updates(sac, cfg, rep, args.seconds, rng)
         explore = {}
         for w in args.workers:

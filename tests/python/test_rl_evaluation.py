@@ -57,16 +57,16 @@ def test_background_evaluation_equals_the_inline_one():
 
     from endoarch.rl import preset
     from endoarch.rl.evaluation import BackgroundEvaluator, evaluate
-    from endoarch.rl.sac import ActorModel, Policy, SACSettings
+    from endoarch.rl.collect import env_spaces
+    from endoarch.rl.sac import ActorModel, Policy
 
     cfg = preset("quick")
-    settings = SACSettings.from_config(cfg, 16, 2)
     torch.manual_seed(3)
-    actor = ActorModel(settings)
+    actor = ActorModel(cfg, *env_spaces(cfg.eval_env_kwargs()))
     weights = {k: v.detach().numpy().copy() for k, v in actor.state_dict().items()}
     kw = dict(cfg.eval_env_kwargs(), max_episode_steps=25)
     inline, _ = evaluate(lambda env: Policy(actor, deterministic=True), kw, 3, eval_seed=77)
-    bg = BackgroundEvaluator(settings, kw, 3, eval_seed=77)
+    bg = BackgroundEvaluator(cfg, kw, 3, eval_seed=77)
     try:
         assert bg.submit({"env_steps": 5}, weights) and not bg.submit({"env_steps": 6}, weights)
         done = None

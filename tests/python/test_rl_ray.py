@@ -67,10 +67,9 @@ def test_unreachable_address_is_a_clear_error(scheme):
         pytest.skip("this process already has a Ray session (the address would not be used)")
     address = f"{scheme}127.0.0.1:{_free_port()}"
     cfg = preset("quick")
-    from endoarch.rl.sac import SACSettings
     t0 = time.monotonic()
     with pytest.raises(RayBackendError, match="cannot reach the Ray cluster") as e:
-        RaySource(cfg.env_kwargs(), SACSettings.from_config(cfg), 0, 1, address=address)
+        RaySource(cfg.env_kwargs(), cfg, 0, 1, address=address)
     assert repr(address) in str(e.value)
     assert time.monotonic() - t0 < 30  # said at once, not after Ray's own minutes of retries
     assert not ray.is_initialized()
@@ -164,12 +163,12 @@ def test_killed_actor_is_replaced_and_training_goes_on(cluster, tmp_path, monkey
 def test_replacement_actor_explores_with_a_seed_of_its_own(cluster):
     """After a kill the replacement delivers episodes as worker 0, seeded as a worker of its own
     (not a repeat of its predecessor's episodes); one episode is lost."""
-    from endoarch.rl.sac import SAC, SACSettings
+    from endoarch.rl.collect import env_spaces
+    from endoarch.rl.sac import SAC
     cfg = apply_overrides(preset("quick"), TINY)
-    settings = SACSettings.from_config(cfg, 16, 2)
     torch.manual_seed(0)
-    weights = SAC(settings).actor_weights()
-    src = RaySource(cfg.env_kwargs(), settings, 5, 2)
+    weights = SAC(cfg, *env_spaces(cfg.env_kwargs())).actor_weights()
+    src = RaySource(cfg.env_kwargs(), cfg, 5, 2)
     try:
         src.broadcast(weights, 1, False)
         firsts, deadline = {}, time.monotonic() + 300
@@ -195,15 +194,14 @@ def test_replacement_actor_explores_with_a_seed_of_its_own(cluster):
 @needs_ray
 def test_source_seeds_workers_like_worker_processes(cluster):
     """Worker k's first episode is ProcessSource's worker k's first episode (same seed)."""
-    from endoarch.rl.collect import ProcessSource
-    from endoarch.rl.sac import SAC, SACSettings
+    from endoarch.rl.collect import ProcessSource, env_spaces
+    from endoarch.rl.sac import SAC
     cfg = apply_overrides(preset("quick"), TINY)
-    settings = SACSettings.from_config(cfg, 16, 2)
     torch.manual_seed(0)
-    weights = SAC(settings).actor_weights()
+    weights = SAC(cfg, *env_spaces(cfg.env_kwargs())).actor_weights()
     firsts = {}
-    for name, make in (("ray", lambda: RaySource(cfg.env_kwargs(), settings, 5, 2)),
-                       ("process", lambda: ProcessSource(cfg.env_kwargs(), settings, 5, 2))):
+    for name, make in (("ray", lambda: RaySource(cfg.env_kwargs(), cfg, 5, 2)),
+                       ("process", lambda: ProcessSource(cfg.env_kwargs(), cfg, 5, 2))):
         src = make()
         try:
             src.broadcast(weights, 1, False)
@@ -223,12 +221,12 @@ def test_source_seeds_workers_like_worker_processes(cluster):
 
 
 def _policy_and_weights(seed=3):
-    from endoarch.rl.sac import ActorModel, SACSettings
+    from endoarch.rl.collect import env_spaces
+    from endoarch.rl.sac import ActorModel
     cfg = preset("quick")
-    settings = SACSettings.from_config(cfg, 16, 2)
     torch.manual_seed(seed)
-    actor = ActorModel(settings)
-    return cfg, settings, actor, {k: v.detach().numpy().copy() for k, v in actor.state_dict().items()}
+    actor = ActorModel(cfg, *env_spaces(cfg.eval_env_kwargs()))
+    return cfg, actor, {k: v.detach().numpy().copy() for k, v in actor.state_dict().items()}
 
 
 def _same_records(a, b):
@@ -244,7 +242,7 @@ def test_evaluation_over_ray_equals_the_serial_one(cluster, caplog):
     run again on the replacement) and for the background evaluator."""
     from endoarch.rl.evaluation import BackgroundEvaluator, RandomController, evaluate
     from endoarch.rl.sac import Policy
-    cfg, settings, actor, weights = _policy_and_weights()
+    cfg, actor, weights = _policy_and_weights()
     kw = dict(cfg.eval_env_kwargs(), max_episode_steps=25)
     n = 6
     serial_summary, serial = evaluate(lambda env: Policy(actor, deterministic=True), kw, n, eval_seed=77)
@@ -272,8 +270,8 @@ def test_evaluation_over_ray_equals_the_serial_one(cluster, caplog):
         _same_records(records, serial)
 
         # another controller and the trajectories of the first k episodes
-        _, rand_serial = evaluate(lambda env: RandomController(0), kw, 3, eval_seed=5, record=2)
-        _, rand_ray = evaluate(lambda env: RandomController(0), kw, 3, eval_seed=5, record=2, backend=pool)
+        _, rand_serial = evaluate(lambda env: RandomController(0, env.action_space), kw, 3, eval_seed=5, record=2)
+        _, rand_ray = evaluate(lambda env: RandomController(0, env.action_space), kw, 3, eval_seed=5, record=2, backend=pool)
         assert ["tip_2d" in r for r in rand_ray] == [True, True, False]
         for x, y in zip(rand_serial, rand_ray):
             assert {k: v for k, v in x.items() if k not in ("tip_2d", "target_2d", "arch", "frame")} == \
@@ -282,7 +280,7 @@ def test_evaluation_over_ray_equals_the_serial_one(cluster, caplog):
                 assert np.array_equal(x["tip_2d"], y["tip_2d"]) and np.array_equal(x["target_2d"], y["target_2d"])
                 assert x["arch"].geometry_id == y["arch"].geometry_id
 
-        bg = BackgroundEvaluator(settings, kw, n, eval_seed=77, backend=pool)
+        bg = BackgroundEvaluator(cfg, kw, n, eval_seed=77, backend=pool)
         assert bg.proc is None and bg.submit({"env_steps": 5}, weights) and not bg.submit({"env_steps": 6}, weights)
         got = None
         deadline = time.monotonic() + 300

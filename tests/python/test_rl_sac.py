@@ -6,14 +6,18 @@ import numpy as np
 import pytest
 import torch
 
-from endoarch.rl import SAC, Episode, EpisodeReplay, SACSettings
+from gymnasium import spaces
+
+from endoarch.rl import SAC, Episode, EpisodeReplay, TrainConfig
 from endoarch.rl.networks import SquashedGaussianPolicy
 
 EMBEDDERS = ["lstm", "ff", "none"]
+OBS_SPACE = spaces.Box(-1.0, 1.0, shape=(16,), dtype=np.float32)
+ACT_SPACE = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
 
-def _settings(embedder, **kw):
-    return SACSettings(obs_dim=16, act_dim=2, embedder=embedder, embed_dim=12, hidden=(16, 16), **kw)
+def _sac(embedder, **kw):
+    return SAC(TrainConfig(embedder=embedder, embed_dim=12, hidden=[16, 16], **kw), OBS_SPACE, ACT_SPACE)
 
 
 def _replay(seed=0, n=12, T=(5, 30)):
@@ -37,7 +41,7 @@ def _same(a, b):
 @pytest.mark.parametrize("embedder", ["lstm", "ff"])
 def test_embedder_parameters_belong_to_the_q1_optimizer_alone(embedder):
     torch.manual_seed(0)
-    sac = SAC(_settings(embedder))
+    sac = _sac(embedder)
     emb = {id(p) for p in sac.embedder.parameters()}
     assert emb
     owned = {name: {id(p) for g in opt.param_groups for p in g["params"]} for name, opt in sac.optimizers.items()}
@@ -50,7 +54,7 @@ def test_embedder_parameters_belong_to_the_q1_optimizer_alone(embedder):
 @pytest.mark.parametrize("losses", [("q2",), ("policy",), ("alpha",), ("q2", "policy", "alpha")])
 def test_updates_without_q1_leave_the_embedder_bit_identical(embedder, losses):
     torch.manual_seed(0)
-    sac = SAC(_settings(embedder))
+    sac = _sac(embedder)
     batch = _replay().sample(np.random.default_rng(1), 8, "episodes")
     before_emb, before_pol, before_q2 = _params(sac.embedder), _params(sac.policy), _params(sac.q2)
     for _ in range(3):
@@ -66,7 +70,7 @@ def test_updates_without_q1_leave_the_embedder_bit_identical(embedder, losses):
 @pytest.mark.parametrize("embedder", ["lstm", "ff"])
 def test_q1_update_trains_the_embedder(embedder):
     torch.manual_seed(0)
-    sac = SAC(_settings(embedder))
+    sac = _sac(embedder)
     batch = _replay().sample(np.random.default_rng(1), 8, "episodes")
     before = _params(sac.embedder)
     sac.update(batch, losses=("q1",))
@@ -153,7 +157,7 @@ def test_padded_steps_contribute_nothing(embedder):
     results = []
     for b in (batch, dirty):
         torch.manual_seed(0)
-        sac = SAC(_settings(embedder))
+        sac = _sac(embedder)
         torch.manual_seed(1)
         out = sac.update(b)
         results.append((out, [p.detach().clone() for p in sac.actor.parameters()] + _params(sac.q1)))
@@ -168,7 +172,7 @@ def test_seeded_update_is_deterministic(embedder):
     outs = []
     for _ in range(2):
         torch.manual_seed(7)
-        sac = SAC(_settings(embedder))
+        sac = _sac(embedder)
         rng = np.random.default_rng(3)
         rep = _replay(seed=4)
         for _ in range(3):
@@ -213,10 +217,41 @@ def test_log_std_is_clamped():
 def test_temperature_moves_towards_target_entropy():
     """Entropy far above the target (-2): the temperature must fall."""
     torch.manual_seed(0)
-    sac = SAC(_settings("none", init_temperature=1.0, lr=1e-2))
+    sac = _sac("none", init_temperature=1.0, lr=1e-2)
     batch = _replay().sample(np.random.default_rng(0), 8, "episodes")
     a0 = sac.alpha
     for _ in range(20):
         out = sac.update(batch, losses=("alpha",))
     assert out["entropy"] > -2.0
     assert sac.alpha < a0
+
+
+@pytest.mark.parametrize("embedder", EMBEDDERS)
+def test_networks_take_their_sizes_from_the_spaces(embedder):
+    """Spaces of 5-vector observations and 3 actions: the embedder reads 5 inputs, the policy
+    gives 3 actions, the critics read the embedding and 3 actions, and an update runs."""
+    obs_space, act_space = spaces.Box(-1, 1, (5,), np.float32), spaces.Box(-1, 1, (3,), np.float32)
+    torch.manual_seed(0)
+    sac = SAC(TrainConfig(embedder=embedder, embed_dim=6, hidden=[8]), obs_space, act_space)
+    emb = sac.embedder
+    inputs = {"lstm": lambda: emb.lstm.input_size, "ff": lambda: emb.net[0].in_features,
+              "none": lambda: emb.out_dim}[embedder]()
+    assert inputs == 5
+    assert sac.policy.mean.out_features == 3
+    assert sac.q1.net[0].in_features == sac.q2.net[0].in_features == emb.out_dim + 3
+    a, _ = sac.actor.act(np.zeros(5, np.float32), None, deterministic=False)
+    assert a.shape == (3,)
+    rng = np.random.default_rng(0)
+    rep = EpisodeReplay(10, 5, 3)
+    for t in (4, 7):
+        rep.add(Episode(rng.uniform(-1, 1, (t + 1, 5)), rng.uniform(-1, 1, (t, 3)), rng.normal(size=t), False))
+    out = sac.update(rep.sample(rng, 2, "episodes"))
+    assert all(math.isfinite(v) for v in out.values())
+
+
+def test_spaces_that_are_not_flat_vectors_are_refused():
+    cfg = TrainConfig(embedder="ff", embed_dim=6, hidden=[8])
+    with pytest.raises(ValueError, match="observation_space must be a 1-D space"):
+        SAC(cfg, spaces.Box(-1, 1, (4, 4), np.float32), ACT_SPACE)
+    with pytest.raises(ValueError, match="action_space must be a 1-D space.*Discrete"):
+        SAC(cfg, OBS_SPACE, spaces.Discrete(3))

@@ -10,7 +10,6 @@ import torch
 
 from endoarch.rl import PRESETS, TrainConfig, apply_overrides, load_config, load_policy, preset, train
 from endoarch.rl.collect import InlineSource
-from endoarch.rl.sac import SACSettings
 
 from tiny_runs import TINY
 from tiny_runs import csv_rows as _rows
@@ -87,7 +86,7 @@ def test_full_variation_presets_train_and_evaluate_on_held_out_arches(tmp_path, 
     assert seeds and max(seeds) < 2**30
     # each training arch serves geometry_change_interval (4) episodes in a row
     assert len(trained) <= -(-s["episodes"] // 4)
-    _, records = evaluate(lambda env: RandomController(0), cfg.eval_env_kwargs(), 3, eval_seed=cfg.eval_seed)
+    _, records = evaluate(lambda env: RandomController(0, env.action_space), cfg.eval_env_kwargs(), 3, eval_seed=cfg.eval_seed)
     held_out = {int(r["geometry_id"].split("-s")[1].split("-")[0]) for r in records}
     assert min(held_out) >= 2**30 and len(held_out) == 3
 
@@ -191,7 +190,7 @@ def test_config_files(tmp_path):
 
 def test_inline_source_heatup_actions_are_uniform():
     cfg = _tiny("/tmp")
-    src = InlineSource(cfg.env_kwargs(), SACSettings.from_config(cfg), seed=0)
+    src = InlineSource(cfg.env_kwargs(), cfg, seed=0)
     ep = src.collect()[0]
     assert ep.actions.min() < -0.5 and ep.actions.max() > 0.5 and len(ep) == 20
 

@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     from tqdm import tqdm
     controllers = {"sac-" + cfg.embedder: lambda env: policy}
     if "random" in args.baselines:
-        controllers["random"] = lambda env: RandomController(0)
+        controllers["random"] = lambda env: RandomController(0, env.action_space)
     if "forward" in args.baselines:
         controllers["forward"] = lambda env: ForwardController()
     if "expert" in args.baselines:

@@ -8,8 +8,8 @@ Configuration: ``config.TrainConfig`` and the presets in ``config.PRESETS``.
 
 from .config import PRESETS, TrainConfig, apply_overrides, load_config, preset
 from .replay import Episode, EpisodeReplay
-from .sac import SAC, ActorModel, Policy, SACSettings
+from .sac import SAC, ActorModel, Policy
 from .train import Trainer, load_policy, train
 
-__all__ = ["PRESETS", "SAC", "ActorModel", "Episode", "EpisodeReplay", "Policy", "SACSettings",
-           "TrainConfig", "Trainer", "apply_overrides", "load_config", "load_policy", "preset", "train"]
+__all__ = ["PRESETS", "SAC", "ActorModel", "Episode", "EpisodeReplay", "Policy", "TrainConfig",
+           "Trainer", "apply_overrides", "load_config", "load_policy", "preset", "train"]

@@ -6,7 +6,8 @@ environment in the learner's process (bitwise reproducible: used by tests and
 ``num_workers=0``); :class:`ProcessSource` runs ``num_workers`` processes, each with its own
 environment, which pick up the newest weights at every episode start and send back whole
 episodes. :class:`~endoarch.rl.ray_backend.RaySource` (``backend="ray"``) is another, with Ray
-actors instead of processes, on this machine or a cluster.
+actors instead of processes, on this machine or a cluster. Each source takes the run's
+:class:`~endoarch.rl.config.TrainConfig` and builds its actors for its environment's spaces.
 
 Seeding: worker ``k`` seeds its environment (first reset), its action sampling and torch with
 ``seed * 1000 + 7919 * generation + k + 1`` (``generation`` counts resumes). Episode arrival
@@ -24,7 +25,7 @@ import numpy as np
 import torch
 
 from .replay import Episode
-from .sac import ActorModel, SACSettings, load_actor_weights
+from .sac import ActorModel, load_actor_weights
 
 #: final-info keys an episode carries back to the learner (for logs)
 INFO_KEYS = ("success", "path_ratio", "steps", "trajectory_length", "average_translation_speed",
@@ -37,6 +38,18 @@ def make_env(env_kwargs: dict, geometry_cache_size: int = 8):
     return AorticArchNav(**env_kwargs)
 
 
+def env_spaces(env_kwargs: dict):
+    """(observation_space, action_space) of the environment ``env_kwargs`` makes, for a process
+    that sizes networks or a replay without stepping one. Cheap: an environment builds its
+    geometry at its first reset, and no geometry cache setting changes."""
+    from endoarch.envs import AorticArchNav
+    env = AorticArchNav(**env_kwargs)
+    try:
+        return env.observation_space, env.action_space
+    finally:
+        env.close()
+
+
 def run_episode(env, actor: ActorModel | None, rng: np.random.Generator, *, random_actions: bool,
                 deterministic: bool = False, noise: float = 0.0, seed: int | None = None,
                 options: dict | None = None) -> Episode:
@@ -47,11 +60,11 @@ def run_episode(env, actor: ActorModel | None, rng: np.random.Generator, *, rand
     state = None
     while True:
         if random_actions or actor is None:
-            a = rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
+            a = rng.uniform(-1.0, 1.0, size=env.action_space.shape).astype(np.float32)
         else:
             a, state = actor.act(obs, state, deterministic)
             if noise > 0:
-                a = np.clip(a + noise * rng.standard_normal(2), -1.0, 1.0).astype(np.float32)
+                a = np.clip(a + noise * rng.standard_normal(a.shape), -1.0, 1.0).astype(np.float32)
         obs, r, terminated, truncated, info = env.step(a)
         obs_list.append(obs)
         acts.append(a)
@@ -77,10 +90,10 @@ class EpisodeSource(Protocol):
 class InlineSource:
     """Explores in the calling process: ``collect`` runs one whole episode."""
 
-    def __init__(self, env_kwargs: dict, settings: SACSettings, seed: int, noise: float = 0.0,
+    def __init__(self, env_kwargs: dict, cfg, seed: int, noise: float = 0.0,
                  geometry_cache_size: int = 8, generation: int = 0):
         self.env = make_env(env_kwargs, geometry_cache_size)
-        self.actor = ActorModel(settings)
+        self.actor = ActorModel.for_env(cfg, self.env)
         s = worker_seed(seed, 0, generation)
         self.rng = np.random.default_rng(s)
         self.torch_gen_seed = s
@@ -104,13 +117,13 @@ class InlineSource:
         self.env.close()
 
 
-def _worker_main(worker: int, env_kwargs: dict, settings: SACSettings, seed: int, noise: float,
+def _worker_main(worker: int, env_kwargs: dict, cfg, seed: int, noise: float,
                  cache_size: int, torch_threads: int, weights_q, episodes_q, stop) -> None:
     try:
         torch.set_num_threads(torch_threads)
         torch.manual_seed(seed)
         env = make_env(env_kwargs, cache_size)
-        actor = ActorModel(settings)
+        actor = ActorModel.for_env(cfg, env)
         rng = np.random.default_rng(seed)
         version, random_actions, first_seed = -1, True, seed
         parent = mp.parent_process()
@@ -144,7 +157,7 @@ class WorkerError(RuntimeError):
 class ProcessSource:
     """``num_workers`` exploration processes (spawned: safe with torch threads)."""
 
-    def __init__(self, env_kwargs: dict, settings: SACSettings, seed: int, num_workers: int,
+    def __init__(self, env_kwargs: dict, cfg, seed: int, num_workers: int,
                  noise: float = 0.0, geometry_cache_size: int = 8, torch_threads: int = 1,
                  generation: int = 0):
         ctx = mp.get_context("spawn")
@@ -154,7 +167,7 @@ class ProcessSource:
         self.procs = []
         for k in range(num_workers):
             p = ctx.Process(target=_worker_main, name=f"endoarch-worker-{k}",
-                            args=(k, env_kwargs, settings, worker_seed(seed, k, generation), noise,
+                            args=(k, env_kwargs, cfg, worker_seed(seed, k, generation), noise,
                                   geometry_cache_size, torch_threads, self.weights_qs[k],
                                   self.episodes_q, self.stop), daemon=True)
             p.start()

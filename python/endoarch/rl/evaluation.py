@@ -35,14 +35,17 @@ def eval_env(env_kwargs: dict, evalset: str | None = None, cache_size: int = 8):
 
 
 class RandomController:
-    def __init__(self, seed: int = 0):
+    """Uniform actions over ``action_space`` (the env's: ``lambda env: RandomController(0, env.action_space)``)."""
+
+    def __init__(self, seed: int, action_space):
         self.rng = np.random.default_rng(seed)
+        self.space = action_space
 
     def reset(self):
         pass
 
     def act(self, obs):
-        return self.rng.uniform(-1, 1, 2).astype(np.float32)
+        return self.rng.uniform(self.space.low, self.space.high).astype(self.space.dtype)
 
 
 class ForwardController:
@@ -192,7 +195,7 @@ def format_table(results: dict[str, dict]) -> str:
 
 # ---------------------------------------------------------------------- evaluation beside training
 
-def _evaluator_main(settings, env_kwargs: dict, n: int, eval_seed: int, evalset, cache_size: int,
+def _evaluator_main(cfg, env_kwargs: dict, n: int, eval_seed: int, evalset, cache_size: int,
                     jobs, results) -> None:
     import torch
 
@@ -200,7 +203,7 @@ def _evaluator_main(settings, env_kwargs: dict, n: int, eval_seed: int, evalset,
 
     torch.set_num_threads(1)
     parent = mp.parent_process()
-    actor = ActorModel(settings)
+    actor = ActorModel.for_env(cfg, eval_env(env_kwargs, evalset, cache_size))
     while True:
         try:
             job = jobs.get(timeout=1.0)
@@ -222,20 +225,20 @@ def _evaluator_main(settings, env_kwargs: dict, n: int, eval_seed: int, evalset,
 
 class PolicyFactory:
     """``make_controller`` for actor weights (as ``SAC.actor_weights()`` gives them) that pickles
-    small, to evaluation actors: the network is built once per process, a deterministic
-    :class:`~endoarch.rl.sac.Policy` on it per episode."""
+    small, to evaluation actors: the network (of the run's config ``cfg``, for the env's spaces)
+    is built once per process, a deterministic :class:`~endoarch.rl.sac.Policy` on it per episode."""
 
-    def __init__(self, settings, weights: dict):
-        self.settings, self.weights = settings, weights
+    def __init__(self, cfg, weights: dict):
+        self.cfg, self.weights = cfg, weights
         self._actor = None
 
     def __getstate__(self):
-        return {"settings": self.settings, "weights": self.weights, "_actor": None}
+        return {"cfg": self.cfg, "weights": self.weights, "_actor": None}
 
     def __call__(self, env):
         from .sac import ActorModel, Policy, load_actor_weights
         if self._actor is None:
-            self._actor = ActorModel(self.settings)  # copies: unpickled arrays may be read-only
+            self._actor = ActorModel.for_env(self.cfg, env)  # copies: unpickled arrays may be read-only
             load_actor_weights(self._actor, {k: np.array(v) for k, v in self.weights.items()})
         return Policy(self._actor, deterministic=True)
 
@@ -249,22 +252,22 @@ class BackgroundEvaluator:
     episodes and their results are those of :func:`evaluate` in the learner (deterministic per
     episode), only later. With ``backend`` (a :class:`~endoarch.rl.ray_backend.RayEvaluator`,
     which the caller owns and closes) the episodes are spread over its Ray actors instead of
-    one process.
+    one process. ``cfg``: the run's :class:`~endoarch.rl.config.TrainConfig` (the policy's network).
     """
 
-    def __init__(self, settings, env_kwargs: dict, n: int, *, eval_seed: int = 1_000_000,
+    def __init__(self, cfg, env_kwargs: dict, n: int, *, eval_seed: int = 1_000_000,
                  evalset: str | None = None, cache_size: int = 8, backend=None):
         self.busy = False
         self.backend, self.proc = backend, None
         if backend is not None:
-            self.settings, self.job = settings, dict(env_kwargs=env_kwargs, n=n, eval_seed=eval_seed,
+            self.cfg, self.job = cfg, dict(env_kwargs=env_kwargs, n=n, eval_seed=eval_seed,
                                                      evalset=evalset, cache_size=cache_size)
             self.running = None  # (meta, weights, RayEvaluation)
             return
         ctx = mp.get_context("spawn")
         self.jobs, self.results = ctx.Queue(), ctx.Queue()
         self.proc = ctx.Process(target=_evaluator_main, name="endoarch-evaluator", daemon=True,
-                                args=(settings, env_kwargs, n, eval_seed, evalset, cache_size,
+                                args=(cfg, env_kwargs, n, eval_seed, evalset, cache_size,
                                       self.jobs, self.results))
         self.proc.start()
 
@@ -273,7 +276,7 @@ class BackgroundEvaluator:
             return False
         if self.backend is not None:
             j = self.job
-            run = self.backend.start(PolicyFactory(self.settings, weights), j["env_kwargs"], j["n"],
+            run = self.backend.start(PolicyFactory(self.cfg, weights), j["env_kwargs"], j["n"],
                                      eval_seed=j["eval_seed"], evalset=j["evalset"], cache_size=j["cache_size"])
             self.running = (meta, weights, run)
         else:

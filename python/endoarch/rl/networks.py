@@ -17,6 +17,15 @@ from torch.nn import functional as F
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
 
+def space_size(space, name: str = "space") -> int:
+    """The length of a flat (1-D) space's vectors: the input or output size of a network built
+    for it. ``name`` says which space in the error for anything else."""
+    shape = getattr(space, "shape", None)
+    if shape is None or len(shape) != 1 or int(shape[0]) < 1:
+        raise ValueError(f"{name} must be a 1-D space of vectors (e.g. a Box of shape (n,)), got {space!r}")
+    return int(shape[0])
+
+
 def mlp(sizes: list[int], out_activation: bool = False) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):

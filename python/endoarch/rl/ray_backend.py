@@ -184,7 +184,7 @@ class _Explorer:
         torch.manual_seed(seed)
         self.worker, self.noise = worker, noise
         self.env = make_env(env_kwargs, cache_size)
-        self.actor = ActorModel(settings)
+        self.actor = ActorModel.for_env(settings, self.env)
         self.rng = np.random.default_rng(seed)
         self.first_seed: int | None = seed
         self.version, self.random_actions = -1, True

@@ -15,48 +15,30 @@ bootstrap from their final observation.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
-from .networks import Embedder, QNetwork, SquashedGaussianPolicy, make_embedder
-
-
-@dataclass
-class SACSettings:
-    """The algorithm's own settings (a subset of TrainConfig; see its documentation)."""
-    obs_dim: int = 16
-    act_dim: int = 2
-    embedder: str = "lstm"
-    embed_dim: int = 128
-    hidden: tuple[int, ...] = (256, 256)
-    gamma: float = 0.99
-    tau: float = 0.005
-    lr: float = 3e-4
-    embedder_lr: float | None = None
-    reward_scale: float = 1.0
-    init_temperature: float = 1.0
-    target_entropy: float = -2.0
-    grad_clip: float = 10.0
-
-    @classmethod
-    def from_config(cls, cfg, obs_dim: int = 16, act_dim: int = 2) -> "SACSettings":
-        return cls(obs_dim=obs_dim, act_dim=act_dim, embedder=cfg.embedder, embed_dim=cfg.embed_dim,
-                   hidden=tuple(cfg.hidden), gamma=cfg.gamma, tau=cfg.tau, lr=cfg.lr,
-                   embedder_lr=cfg.embedder_lr, reward_scale=cfg.reward_scale,
-                   init_temperature=cfg.init_temperature,
-                   target_entropy=cfg.target_entropy, grad_clip=cfg.grad_clip)
+from .networks import Embedder, QNetwork, SquashedGaussianPolicy, make_embedder, space_size
 
 
 class ActorModel(nn.Module):
-    """What an exploration worker or an evaluator needs: the embedder and the policy."""
+    """What an exploration worker or an evaluator needs: the embedder and the policy.
 
-    def __init__(self, s: SACSettings):
+    ``cfg``: the run's :class:`~endoarch.rl.config.TrainConfig` (its embedder, embed_dim and
+    hidden); the input and output sizes are those of the environment's spaces."""
+
+    def __init__(self, cfg, observation_space, action_space):
         super().__init__()
-        self.embedder: Embedder = make_embedder(s.embedder, s.obs_dim, s.embed_dim)
-        self.policy = SquashedGaussianPolicy(self.embedder.out_dim, s.act_dim, list(s.hidden))
+        obs_dim = space_size(observation_space, "observation_space")
+        act_dim = space_size(action_space, "action_space")
+        self.embedder: Embedder = make_embedder(cfg.embedder, obs_dim, cfg.embed_dim)
+        self.policy = SquashedGaussianPolicy(self.embedder.out_dim, act_dim, list(cfg.hidden))
+
+    @classmethod
+    def for_env(cls, cfg, env) -> "ActorModel":
+        return cls(cfg, env.observation_space, env.action_space)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, state, deterministic: bool):
@@ -68,29 +50,33 @@ class ActorModel(nn.Module):
 
 
 class SAC:
-    def __init__(self, s: SACSettings, device: str = "cpu"):
-        self.s = s
-        self.device = torch.device(device)
-        self.actor = ActorModel(s).to(self.device)
+    """The learner. ``cfg``: the run's :class:`~endoarch.rl.config.TrainConfig` (the network and
+    SAC fields are read from it); the spaces: the environment's; ``device``: None = cfg.device."""
+
+    def __init__(self, cfg, observation_space, action_space, device: str | None = None):
+        self.cfg = cfg
+        self.device = torch.device(cfg.device if device is None else device)
+        self.actor = ActorModel(cfg, observation_space, action_space).to(self.device)
         self.embedder = self.actor.embedder
         self.policy = self.actor.policy
         zd = self.embedder.out_dim
-        self.q1 = QNetwork(zd, s.act_dim, list(s.hidden)).to(self.device)
-        self.q2 = QNetwork(zd, s.act_dim, list(s.hidden)).to(self.device)
+        act_dim = space_size(action_space, "action_space")
+        self.q1 = QNetwork(zd, act_dim, list(cfg.hidden)).to(self.device)
+        self.q2 = QNetwork(zd, act_dim, list(cfg.hidden)).to(self.device)
         self.q1_target = copy.deepcopy(self.q1).requires_grad_(False)
         self.q2_target = copy.deepcopy(self.q2).requires_grad_(False)
         self.embedder_target = copy.deepcopy(self.embedder).requires_grad_(False)
-        self.log_alpha = torch.tensor(float(np.log(s.init_temperature)), device=self.device, requires_grad=True)
+        self.log_alpha = torch.tensor(float(np.log(cfg.init_temperature)), device=self.device, requires_grad=True)
 
         # Gradient routing: the embedder's parameters are in the Q1 optimiser and nowhere else.
-        q1_groups = [{"params": list(self.q1.parameters()), "lr": s.lr}]
+        q1_groups = [{"params": list(self.q1.parameters()), "lr": cfg.lr}]
         emb_params = list(self.embedder.parameters())
         if emb_params:
-            q1_groups.append({"params": emb_params, "lr": s.embedder_lr or s.lr})
+            q1_groups.append({"params": emb_params, "lr": cfg.embedder_lr or cfg.lr})
         self.q1_opt = torch.optim.Adam(q1_groups)
-        self.q2_opt = torch.optim.Adam(self.q2.parameters(), lr=s.lr)
-        self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=s.lr)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=s.lr)
+        self.q2_opt = torch.optim.Adam(self.q2.parameters(), lr=cfg.lr)
+        self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
         self.optimizers = {"q1": self.q1_opt, "q2": self.q2_opt, "policy": self.policy_opt,
                            "alpha": self.alpha_opt}
         self._base_lrs = {k: [g["lr"] for g in o.param_groups] for k, o in self.optimizers.items()}
@@ -112,9 +98,9 @@ class SAC:
             opt.zero_grad(set_to_none=True)
         loss.backward()
         for opt in opts:
-            if self.s.grad_clip > 0:
+            if self.cfg.grad_clip > 0:
                 params = [p for g in opt.param_groups for p in g["params"]]
-                nn.utils.clip_grad_norm_(params, self.s.grad_clip)
+                nn.utils.clip_grad_norm_(params, self.cfg.grad_clip)
             opt.step()
 
     def update(self, batch: dict[str, np.ndarray], losses: tuple[str, ...] = ("q1", "q2", "policy", "alpha")) -> dict[str, float]:
@@ -128,7 +114,7 @@ class SAC:
         # dropped here and contribute nothing to any loss.
         loss_steps = mask.nonzero(as_tuple=True)
         act = torch.as_tensor(batch["actions"], device=dev)[loss_steps]
-        rew = torch.as_tensor(batch["rewards"], device=dev)[loss_steps] * self.s.reward_scale
+        rew = torch.as_tensor(batch["rewards"], device=dev)[loss_steps] * self.cfg.reward_scale
         done = torch.as_tensor(batch["done"], device=dev)[loss_steps]
 
         z_all, _ = self.embedder.forward_seq(obs)                # gradient -> embedder via Q1 only
@@ -142,7 +128,7 @@ class SAC:
             a_next, logp_next = self.policy(z_next)
             zt_next = zt_all[:, 1:][loss_steps]
             q_next = torch.min(self.q1_target(zt_next, a_next), self.q2_target(zt_next, a_next))
-            y = rew + self.s.gamma * (1.0 - done) * (q_next - alpha * logp_next)
+            y = rew + self.cfg.gamma * (1.0 - done) * (q_next - alpha * logp_next)
 
         out = {}
         # Critics: one backward of the sum (their parameters are disjoint: Q1 + embedder, Q2),
@@ -172,7 +158,7 @@ class SAC:
                 self.q2.requires_grad_(True)
                 out["policy_loss"] = policy_loss.item()
             if "alpha" in losses:
-                alpha_loss = -torch.mean(self.log_alpha * (logp.detach() + self.s.target_entropy))
+                alpha_loss = -torch.mean(self.log_alpha * (logp.detach() + self.cfg.target_entropy))
                 self._step([self.alpha_opt], alpha_loss)
             out["entropy"] = -torch.mean(logp.detach()).item()
         self._polyak()
@@ -183,7 +169,7 @@ class SAC:
 
     @torch.no_grad()
     def _polyak(self) -> None:
-        tau = self.s.tau
+        tau = self.cfg.tau
         for src, dst in ((self.q1, self.q1_target), (self.q2, self.q2_target),
                          (self.embedder, self.embedder_target)):
             for p, pt in zip(src.parameters(), dst.parameters()):

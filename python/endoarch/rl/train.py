@@ -37,13 +37,13 @@ import numpy as np
 import torch
 
 from ..provenance import provenance
-from .collect import InlineSource, ProcessSource
+from .collect import InlineSource, ProcessSource, env_spaces
 from .config import TrainConfig
 from .evaluation import BackgroundEvaluator, evaluate
+from .networks import space_size
 from .replay import EpisodeReplay
-from .sac import SAC, ActorModel, Policy, SACSettings
+from .sac import SAC, ActorModel, Policy
 
-OBS_DIM, ACT_DIM = 16, 2
 EPISODE_FIELDS = ["episode", "env_steps", "updates", "wall_s", "return", "steps", "success",
                   "path_ratio", "trajectory_length", "average_translation_speed",
                   "max_contact_force", "geometry_id", "target_branch", "sim_error", "worker", "version"]
@@ -143,9 +143,11 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         random.seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
-        self.settings = SACSettings.from_config(cfg, OBS_DIM, ACT_DIM)
-        self.sac = SAC(self.settings, cfg.device)
-        self.replay = EpisodeReplay(cfg.replay_episodes, OBS_DIM, ACT_DIM)
+        # The networks' and the replay's sizes: those of the environment's spaces.
+        self.observation_space, self.action_space = env_spaces(cfg.env_kwargs())
+        self.sac = SAC(cfg, self.observation_space, self.action_space)
+        self.replay = EpisodeReplay(cfg.replay_episodes, space_size(self.observation_space, "observation_space"),
+                                    space_size(self.action_space, "action_space"))
         self.env_steps = self.episodes = self.version = self.generation = 0
         self.wall_before = 0.0  # wall seconds of earlier sessions of this run (resume)
         self.next_eval, self.next_ckpt = cfg.eval_every, cfg.checkpoint_every
@@ -253,7 +255,7 @@ class Trainer:
     def evaluate(self) -> dict:
         """Evaluates the current policy here, in the learner (which pauses meanwhile)."""
         cfg = self.cfg
-        actor = ActorModel(self.settings)
+        actor = ActorModel(cfg, self.observation_space, self.action_space)
         actor.load_state_dict(self.sac.actor.state_dict())
         summary, _ = evaluate(lambda env: Policy(actor, deterministic=True), cfg.eval_env_kwargs(),
                               cfg.eval_episodes, eval_seed=cfg.eval_seed, evalset=cfg.evalset,
@@ -328,22 +330,22 @@ class Trainer:
         env_kwargs = cfg.env_kwargs()
         if cfg.backend == "ray":
             from .ray_backend import RayEvaluator, RaySource
-            source = RaySource(env_kwargs, self.settings, cfg.seed, cfg.num_workers, cfg.exploration_noise,
+            source = RaySource(env_kwargs, cfg, cfg.seed, cfg.num_workers, cfg.exploration_noise,
                                cfg.geometry_cache_size, cfg.torch_threads, self.generation,
                                address=cfg.ray_address)
             # 0 CPUs: the exploration actors hold the cluster's; evaluations are short bursts beside them
             self.eval_backend = RayEvaluator(cfg.num_workers, address=cfg.ray_address, num_cpus=0,
                                              torch_threads=cfg.torch_threads)
         elif cfg.num_workers == 0 or cfg.backend == "inline":
-            source = InlineSource(env_kwargs, self.settings, cfg.seed, cfg.exploration_noise,
+            source = InlineSource(env_kwargs, cfg, cfg.seed, cfg.exploration_noise,
                                   cfg.geometry_cache_size, self.generation)
         else:
-            source = ProcessSource(env_kwargs, self.settings, cfg.seed, cfg.num_workers,
+            source = ProcessSource(env_kwargs, cfg, cfg.seed, cfg.num_workers,
                                    cfg.exploration_noise, cfg.geometry_cache_size, cfg.torch_threads,
                                    self.generation)
         self.evaluator = None
         if cfg.eval_in_background:
-            self.evaluator = BackgroundEvaluator(self.settings, cfg.eval_env_kwargs(), cfg.eval_episodes,
+            self.evaluator = BackgroundEvaluator(cfg, cfg.eval_env_kwargs(), cfg.eval_episodes,
                                                  eval_seed=cfg.eval_seed, evalset=cfg.evalset,
                                                  cache_size=cfg.geometry_cache_size,
                                                  backend=self.eval_backend)
@@ -483,7 +485,7 @@ def load_policy(path: str | Path, deterministic: bool = True) -> Policy:
         path = path / "best.pt" if (path / "best.pt").exists() else path / "last.pt"
     ckpt = torch.load(path, weights_only=False)
     cfg = TrainConfig.from_dict(ckpt["config"])
-    actor = ActorModel(SACSettings.from_config(cfg, OBS_DIM, ACT_DIM))
+    actor = ActorModel(cfg, *env_spaces(cfg.env_kwargs()))
     actor.load_state_dict(ckpt["actor"] if "actor" in ckpt else ckpt["sac"]["actor"])
     policy = Policy(actor, deterministic)
     policy.config = cfg
