@@ -188,6 +188,15 @@ def test_config_files(tmp_path):
     assert load_config(tmp_path / "b.json") == preset("cpu-lstm")
 
 
+def test_learning_rates_decay_linearly_to_the_end_factor():
+    from endoarch.rl.train import lr_factor
+    assert lr_factor(0, 1000, 0.15) == 1.0
+    assert lr_factor(250, 1000, 0.15) == pytest.approx(0.7875)
+    assert lr_factor(1000, 1000, 0.15) == pytest.approx(0.15)
+    assert lr_factor(1500, 1000, 0.15) == pytest.approx(0.15)  # exploration ran past total_steps
+    assert lr_factor(600, 1000, 1.0) == 1.0  # end factor 1: no decay
+
+
 def test_inline_source_heatup_actions_are_uniform():
     cfg = _tiny("/tmp")
     src = InlineSource(cfg.env_kwargs(), cfg, seed=0)

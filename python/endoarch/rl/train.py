@@ -286,23 +286,106 @@ class Trainer:
         return row
 
     # ------------------------------------------------------------------ the loop
-    def _due_updates(self) -> int:
+    def run(self) -> dict:
+        """Explores, updates, evaluates and checkpoints until total_steps (or max_minutes), then
+        evaluates the final policy, saves the run and returns its summary."""
         cfg = self.cfg
-        if self.env_steps < cfg.heatup_steps or len(self.replay) == 0:
-            return 0
-        return int((self.env_steps - cfg.heatup_steps) / cfg.steps_per_update) + 1
+        self.t0 = time.time()
+        deadline = None if cfg.max_minutes is None else self.t0 + 60.0 * cfg.max_minutes
+        self._open_logs()
+        source = self._episode_source()
+        self.evaluator = self._background_evaluator()
+        progress = _Progress(self)
+        stop_reason = "total_steps"
+        finished = False  # the loop ended normally (not by an exception)
+        try:
+            self._broadcast(source)
+            while self.env_steps < cfg.total_steps:
+                if deadline is not None and time.time() >= deadline:
+                    stop_reason = "max_minutes"
+                    break
+                progress.advance(self._collect(source))
+                self._update()
+                self._sync_weights(source)
+                self._evaluate_when_due()
+                self._checkpoint_when_due()
+                progress.report()
+            finished = True
+        finally:
+            source.close()
+            progress.close()
+            if self.evaluator is not None and not finished:
+                self.evaluator.close()
+        self._final_evaluation()
+        self.save()
+        summary = self._summary(stop_reason)
+        _atomic_text(self.run_dir / "summary.json", json.dumps(summary, indent=2, default=str))
+        self._close_logs()
+        return summary
 
-    def _broadcast(self, source) -> None:
-        self.version += 1
-        source.broadcast(self.sac.actor_weights(), self.version, self.env_steps < self.cfg.heatup_steps)
+    # ------------------------------------------------------------------ the loop's steps
+    def _open_logs(self) -> None:
+        # Logs continue from the checkpoint's counters (a fresh run: from nothing).
+        self.ep_log = _CsvLog(self.run_dir / "episodes.csv", EPISODE_FIELDS, keep=self.episodes)
+        self.eval_log = _CsvLog(self.run_dir / "eval.csv", EVAL_FIELDS, keep=len(self.evals))
+        self.tb = _tensorboard(self.run_dir / "tb",
+                               purge_step=self.env_steps + 1 if self.generation else None)
+        self.recent: deque = deque(maxlen=100)
+        self.recent_ratio: deque = deque(maxlen=100)
+        self.last_losses: dict = {}
+
+    def _close_logs(self) -> None:
+        self.ep_log.close()
+        self.eval_log.close()
+        if self.tb is not None:
+            self.tb.close()
+
+    def _episode_source(self):
+        """Where exploration runs (cfg.backend); with Ray, also the actors evaluations use."""
+        cfg = self.cfg
+        env_kwargs = cfg.env_kwargs()
+        if cfg.backend == "ray":
+            from .ray_backend import RayEvaluator, RaySource
+            source = RaySource(env_kwargs, cfg, cfg.seed, cfg.num_workers, cfg.exploration_noise,
+                               cfg.geometry_cache_size, cfg.torch_threads, self.generation,
+                               address=cfg.ray_address)
+            # 0 CPUs: the exploration actors hold the cluster's; evaluations are short bursts beside them
+            self.eval_backend = RayEvaluator(cfg.num_workers, address=cfg.ray_address, num_cpus=0,
+                                             torch_threads=cfg.torch_threads)
+            return source
+        if cfg.num_workers == 0 or cfg.backend == "inline":
+            return InlineSource(env_kwargs, cfg, cfg.seed, cfg.exploration_noise, cfg.geometry_cache_size,
+                                self.generation)
+        return ProcessSource(env_kwargs, cfg, cfg.seed, cfg.num_workers, cfg.exploration_noise,
+                             cfg.geometry_cache_size, cfg.torch_threads, self.generation)
+
+    def _background_evaluator(self) -> BackgroundEvaluator | None:
+        cfg = self.cfg
+        if not cfg.eval_in_background:
+            return None
+        return BackgroundEvaluator(cfg, cfg.eval_env_kwargs(), cfg.eval_episodes, eval_seed=cfg.eval_seed,
+                                   evalset=cfg.evalset, cache_size=cfg.geometry_cache_size,
+                                   backend=self.eval_backend)
+
+    def _collect(self, source) -> int:
+        """Takes in the episodes that exploration has finished; returns their steps. Waits (up to
+        0.5 s) for one only when no update is due."""
+        behind = self._due_updates() - self.sac.updates
+        before = self.env_steps
+        for ep in source.collect(timeout=0.0 if behind > 0 else 0.5):
+            self._on_episode(ep)
+        return self.env_steps - before
 
     def _on_episode(self, ep) -> None:
         self.replay.add(ep)
         self.env_steps += len(ep)
         self.episodes += 1
-        i = ep.info
-        if i.get("sim_error"):
+        if ep.info.get("sim_error"):
             self.sim_errors += 1
+        self._log_episode(ep)
+
+    def _log_episode(self, ep) -> None:
+        i = ep.info
         self.recent.append(float(i.get("success", False)))
         self.recent_ratio.append(float(i.get("path_ratio", 1.0)))
         self.ep_log.row({"episode": self.episodes, "env_steps": self.env_steps, "updates": self.sac.updates,
@@ -316,113 +399,60 @@ class Trainer:
                 for k, v in self.last_losses.items():
                     self.tb.add_scalar(f"train/{k}", v, self.env_steps)
 
-    def run(self) -> dict:
+    def _due_updates(self) -> int:
+        """Updates the run should have made by now: one per steps_per_update after heat-up."""
         cfg = self.cfg
-        self.t0 = time.time()
-        # Logs continue from the checkpoint's counters (a fresh run: from nothing).
-        self.ep_log = _CsvLog(self.run_dir / "episodes.csv", EPISODE_FIELDS, keep=self.episodes)
-        self.eval_log = _CsvLog(self.run_dir / "eval.csv", EVAL_FIELDS, keep=len(self.evals))
-        self.tb = _tensorboard(self.run_dir / "tb",
-                               purge_step=self.env_steps + 1 if self.generation else None)
-        self.recent: deque = deque(maxlen=100)
-        self.recent_ratio: deque = deque(maxlen=100)
-        self.last_losses: dict = {}
-        env_kwargs = cfg.env_kwargs()
-        if cfg.backend == "ray":
-            from .ray_backend import RayEvaluator, RaySource
-            source = RaySource(env_kwargs, cfg, cfg.seed, cfg.num_workers, cfg.exploration_noise,
-                               cfg.geometry_cache_size, cfg.torch_threads, self.generation,
-                               address=cfg.ray_address)
-            # 0 CPUs: the exploration actors hold the cluster's; evaluations are short bursts beside them
-            self.eval_backend = RayEvaluator(cfg.num_workers, address=cfg.ray_address, num_cpus=0,
-                                             torch_threads=cfg.torch_threads)
-        elif cfg.num_workers == 0 or cfg.backend == "inline":
-            source = InlineSource(env_kwargs, cfg, cfg.seed, cfg.exploration_noise,
-                                  cfg.geometry_cache_size, self.generation)
-        else:
-            source = ProcessSource(env_kwargs, cfg, cfg.seed, cfg.num_workers,
-                                   cfg.exploration_noise, cfg.geometry_cache_size, cfg.torch_threads,
-                                   self.generation)
-        self.evaluator = None
-        if cfg.eval_in_background:
-            self.evaluator = BackgroundEvaluator(cfg, cfg.eval_env_kwargs(), cfg.eval_episodes,
-                                                 eval_seed=cfg.eval_seed, evalset=cfg.evalset,
-                                                 cache_size=cfg.geometry_cache_size,
-                                                 backend=self.eval_backend)
-        bar = None
-        if self.show_progress:
-            from tqdm import tqdm
-            bar = tqdm(total=cfg.total_steps, initial=self.env_steps, unit="step", dynamic_ncols=True,
-                       desc=f"train {cfg.embedder}", mininterval=1.0)
-        deadline = None if cfg.max_minutes is None else self.t0 + 60.0 * cfg.max_minutes
-        stop_reason = "total_steps"
-        rate_t, rate_steps, rate_updates = time.time(), self.env_steps, self.sac.updates
-        sps = ups = 0.0
-        last_line = time.time()
-        finished = False  # the loop ended normally (not by an exception)
-        try:
+        if self.env_steps < cfg.heatup_steps or len(self.replay) == 0:
+            return 0
+        return int((self.env_steps - cfg.heatup_steps) / cfg.steps_per_update) + 1
+
+    def _update(self) -> None:
+        """The gradient updates due, at most 25 per call, so that episodes keep flowing in."""
+        cfg = self.cfg
+        for _ in range(min(self._due_updates() - self.sac.updates, 25)):
+            self.sac.set_lr_factor(lr_factor(self.env_steps, cfg.total_steps, cfg.lr_end_factor))
+            batch = self.replay.sample(self.rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in)
+            self.last_losses = self.sac.update(batch)
+            self.updates_since_sync += 1
+            if not all(math.isfinite(v) for v in self.last_losses.values()):
+                raise FloatingPointError(f"non-finite SAC losses {self.last_losses} at update "
+                                         f"{self.sac.updates}: lower lr or raise grad_clip")
+
+    def _sync_weights(self, source) -> None:
+        """New weights to exploration every weight_sync_every updates, and when heat-up ends."""
+        if self.updates_since_sync >= self.cfg.weight_sync_every or \
+                (self.heating and self.env_steps >= self.cfg.heatup_steps):
             self._broadcast(source)
-            heating = self.env_steps < cfg.heatup_steps
-            updates_since_sync = 0
-            while self.env_steps < cfg.total_steps:
-                if deadline is not None and time.time() >= deadline:
-                    stop_reason = "max_minutes"
-                    break
-                behind = self._due_updates() - self.sac.updates
-                before = self.env_steps
-                for ep in source.collect(timeout=0.0 if behind > 0 else 0.5):
-                    self._on_episode(ep)
-                if bar is not None and self.env_steps > before:
-                    bar.update(self.env_steps - before)
-                # Updates to keep the update-to-data ratio, in slices so episodes keep flowing in.
-                for _ in range(min(self._due_updates() - self.sac.updates, 25)):
-                    frac = min(1.0, self.env_steps / cfg.total_steps)
-                    self.sac.set_lr_factor(1.0 - (1.0 - cfg.lr_end_factor) * frac)
-                    batch = self.replay.sample(self.rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in)
-                    self.last_losses = self.sac.update(batch)
-                    updates_since_sync += 1
-                    if not all(math.isfinite(v) for v in self.last_losses.values()):
-                        raise FloatingPointError(f"non-finite SAC losses {self.last_losses} at update "
-                                                 f"{self.sac.updates}: lower lr or raise grad_clip")
-                if updates_since_sync >= cfg.weight_sync_every or (heating and self.env_steps >= cfg.heatup_steps):
-                    heating = self.env_steps < cfg.heatup_steps
-                    self._broadcast(source)
-                    updates_since_sync = 0
-                # The next multiple of the interval beyond the current count: when exploration ran
-                # past several (an evaluation stalled the learner), one evaluation covers them all.
-                if self.env_steps >= self.next_eval:
-                    if self.evaluator is None:
-                        self.evaluate()
-                    else:  # skipped while the previous one still runs
-                        self.evaluator.submit(self._eval_meta(), self.sac.actor_weights())
-                    self.next_eval = _next_multiple(self.env_steps, cfg.eval_every)
-                if self.evaluator is not None and (done := self.evaluator.poll()) is not None:
-                    self._record_eval(done[2], done[0], done[1])
-                if self.env_steps >= self.next_ckpt:
-                    self.next_ckpt = _next_multiple(self.env_steps, cfg.checkpoint_every)  # before save:
-                    self.save()                                                          # a resume must not redo it
-                now = time.time()
-                if now - rate_t >= 5.0:
-                    sps = (self.env_steps - rate_steps) / (now - rate_t)
-                    ups = (self.sac.updates - rate_updates) / (now - rate_t)
-                    rate_t, rate_steps, rate_updates = now, self.env_steps, self.sac.updates
-                ev = self.evals[-1]["success"] if self.evals else float("nan")
-                if bar is None and now - last_line >= 30.0:  # periodic log lines without a bar
-                    last_line = now
-                    print(f"[endoarch-train] {self.env_steps} steps {self.episodes} episodes "
-                          f"{self.sac.updates} updates | explore succ {np.mean(self.recent) if self.recent else 0:.2f} "
-                          f"path ratio {np.mean(self.recent_ratio) if self.recent_ratio else 1:.2f} | eval {ev:.2f} | "
-                          f"{sps:.0f} steps/s {ups:.1f} upd/s | alpha {self.sac.alpha:.3f}", flush=True)
-                if bar is not None:
-                    bar.set_postfix_str(f"succ {np.mean(self.recent) if self.recent else 0:.2f} "
-                                        f"eval {ev:.2f} {sps:.0f} st/s {ups:.0f} upd/s", refresh=False)
-            finished = True
-        finally:
-            source.close()
-            if bar is not None:
-                bar.close()
-            if self.evaluator is not None and not finished:
-                self.evaluator.close()
+
+    def _broadcast(self, source) -> None:
+        """The current policy's weights, as a new version, to exploration."""
+        self.version += 1
+        self.heating = self.env_steps < self.cfg.heatup_steps  # heat-up: uniformly random actions
+        self.updates_since_sync = 0
+        source.broadcast(self.sac.actor_weights(), self.version, self.heating)
+
+    def _evaluate_when_due(self) -> None:
+        """An evaluation every eval_every steps (in the learner, or submitted to the background
+        evaluator unless its previous one still runs), and logs the background one that ended."""
+        if self.env_steps >= self.next_eval:
+            if self.evaluator is None:
+                self.evaluate()
+            else:  # skipped while the previous one still runs
+                self.evaluator.submit(self._eval_meta(), self.sac.actor_weights())
+            # The next multiple of the interval beyond the current count: when exploration ran
+            # past several (an evaluation stalled the learner), one evaluation covers them all.
+            self.next_eval = _next_multiple(self.env_steps, self.cfg.eval_every)
+        if self.evaluator is not None and (done := self.evaluator.poll()) is not None:
+            self._record_eval(done[2], done[0], done[1])
+
+    def _checkpoint_when_due(self) -> None:
+        if self.env_steps >= self.next_ckpt:
+            self.next_ckpt = _next_multiple(self.env_steps, self.cfg.checkpoint_every)  # before save:
+            self.save()                                                               # a resume must not redo it
+
+    def _final_evaluation(self) -> None:
+        """Logs the background evaluation still running, then evaluates the final policy (unless
+        the last evaluation was of it)."""
         if self.evaluator is not None:
             try:  # the running evaluation is logged before the final one (rows stay in order)
                 while self.evaluator.busy:
@@ -435,19 +465,61 @@ class Trainer:
             self.evaluate()
         if self.eval_backend is not None:
             self.eval_backend.close()
-        self.save()
+
+    def _summary(self, stop_reason: str) -> dict:
         prov = provenance()
-        summary = {"run_dir": str(self.run_dir), "commit": prov["commit"], "provenance": prov,
-                   "stop_reason": stop_reason, "env_steps": self.env_steps, "episodes": self.episodes,
-                   "updates": self.sac.updates, "wall_s": round(self.wall(), 1), "sim_error_episodes": self.sim_errors,
-                   "best_eval_success": self.best_success, "eval_episodes": self.evals[-1]["eval_episodes"],
-                   "final_eval": {k: v for k, v in self.evals[-1].items()}}
-        _atomic_text(self.run_dir / "summary.json", json.dumps(summary, indent=2, default=str))
-        self.ep_log.close()
-        self.eval_log.close()
-        if self.tb is not None:
-            self.tb.close()
-        return summary
+        return {"run_dir": str(self.run_dir), "commit": prov["commit"], "provenance": prov,
+                "stop_reason": stop_reason, "env_steps": self.env_steps, "episodes": self.episodes,
+                "updates": self.sac.updates, "wall_s": round(self.wall(), 1), "sim_error_episodes": self.sim_errors,
+                "best_eval_success": self.best_success, "eval_episodes": self.evals[-1]["eval_episodes"],
+                "final_eval": {k: v for k, v in self.evals[-1].items()}}
+
+
+def lr_factor(env_steps: int, total_steps: int, end_factor: float) -> float:
+    """The learning rates' factor: linear from 1 at step 0 to ``end_factor`` at total_steps."""
+    return 1.0 - (1.0 - end_factor) * min(1.0, env_steps / total_steps)
+
+
+class _Progress:
+    """A run's progress: a tqdm bar (``Trainer.show_progress``) or else a log line every 30 s;
+    the rates are over windows of at least 5 s."""
+
+    def __init__(self, trainer: Trainer):
+        t = self.trainer = trainer
+        self.bar = None
+        if t.show_progress:
+            from tqdm import tqdm
+            self.bar = tqdm(total=t.cfg.total_steps, initial=t.env_steps, unit="step", dynamic_ncols=True,
+                            desc=f"train {t.cfg.embedder}", mininterval=1.0)
+        self.rate_t, self.rate_steps, self.rate_updates = time.time(), t.env_steps, t.sac.updates
+        self.sps = self.ups = 0.0
+        self.last_line = time.time()
+
+    def advance(self, steps: int) -> None:
+        if self.bar is not None and steps > 0:
+            self.bar.update(steps)
+
+    def report(self) -> None:
+        t, now = self.trainer, time.time()
+        if now - self.rate_t >= 5.0:
+            self.sps = (t.env_steps - self.rate_steps) / (now - self.rate_t)
+            self.ups = (t.sac.updates - self.rate_updates) / (now - self.rate_t)
+            self.rate_t, self.rate_steps, self.rate_updates = now, t.env_steps, t.sac.updates
+        ev = t.evals[-1]["success"] if t.evals else float("nan")
+        succ = np.mean(t.recent) if t.recent else 0
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"succ {succ:.2f} eval {ev:.2f} {self.sps:.0f} st/s {self.ups:.0f} upd/s",
+                                     refresh=False)
+        elif now - self.last_line >= 30.0:
+            self.last_line = now
+            print(f"[endoarch-train] {t.env_steps} steps {t.episodes} episodes {t.sac.updates} updates | "
+                  f"explore succ {succ:.2f} path ratio {np.mean(t.recent_ratio) if t.recent_ratio else 1:.2f} | "
+                  f"eval {ev:.2f} | {self.sps:.0f} steps/s {self.ups:.1f} upd/s | alpha {t.sac.alpha:.3f}",
+                  flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def new_run_dir(cfg: TrainConfig) -> Path:
