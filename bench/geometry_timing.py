@@ -1,7 +1,7 @@
 """What a new arch costs before its first control step, and during its first episode.
 
     python bench/geometry_timing.py [--arches 12] [--seed 0] [--episode-steps 150] [--cache 8]
-        [--baseline] [--compare-eager] [--out bench/results/geometry_timing.json]
+        [--candidate] [--compare-eager] [--out bench/results/geometry_timing.json]
 
 Arches are drawn from the paper's distribution (six types, width and height scale 0.7-1.3).
 For each: the lumen mesh without the disk cache (its stages: voxel field, marching cubes,
@@ -14,11 +14,12 @@ field's cost that the lazy build moves into the episode. ``--compare-eager`` als
 field build of the same mesh (every brick's values computed up front,
 ``distance_field(lazy=False)``), side by side in the same run.
 
-``--baseline`` also meshes every arch with the meshing options of :data:`BASELINE` (the earlier
-defaults), side by side: each option set runs in its own worker process, both in lockstep arch by
-arch (alternating which goes first), so the machine's drift and load fall on both alike and each
-process's resident memory holds only its own geometries. The main figures are those of the
-current defaults; the baseline's sit under ``"baseline"``.
+``--candidate`` also meshes every arch with the meshing options of :data:`CANDIDATE` (1 mm
+voxels without decimation, measured against the defaults), side by side: each option set runs in
+its own worker process, both in lockstep arch by arch (alternating which goes first), so the
+machine's drift and load fall on both alike and each process's resident memory holds only its own
+geometries. The main figures are those of the
+current defaults; the candidate's sit under ``"candidate"``.
 
 Resident memory is read after each arch while the last ``--cache`` geometries are kept alive, as
 the environment's geometry cache does; its growth over the cached count is the memory per
@@ -47,8 +48,9 @@ from endoarch.sim.vessel import VesselMesh
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from provenance import write_result  # noqa: E402
 
-#: The meshing options of the earlier defaults (0.7 mm voxels, quadric decimation to 60k faces).
-BASELINE = {"voxel_size": 0.7, "triangle_budget": 60_000}
+#: A candidate meshing, against the defaults (0.7 mm voxels, quadric decimation to 60k faces):
+#: 1 mm voxels, no decimation below 150k faces (docs/results.md says what it measured).
+CANDIDATE = {"voxel_size": (1.0, 1.0, 1.0), "triangle_budget": 150_000}
 
 
 def rss_mb() -> float:
@@ -179,14 +181,14 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--episode-steps", type=int, default=150)
     ap.add_argument("--cache", type=int, default=8, help="geometries kept alive (the env's cache size)")
-    ap.add_argument("--baseline", action="store_true", help=f"also run the meshing options {BASELINE}, side by side")
+    ap.add_argument("--candidate", action="store_true", help=f"also run the meshing options {CANDIDATE}, side by side")
     ap.add_argument("--compare-eager", action="store_true", help="also time the eager field build")
     ap.add_argument("--out", default=None, help="JSON output (default bench/results/geometry_timing.json)")
     args = ap.parse_args()
 
     variants = {"current": {}}
-    if args.baseline:
-        variants["baseline"] = dict(BASELINE)
+    if args.candidate:
+        variants["candidate"] = dict(CANDIDATE)
     rows: dict[str, list] = {name: [] for name in variants}
     if len(variants) == 1:
         runner = Runner(args, {})
@@ -216,12 +218,12 @@ def main():
             p.join()
 
     figures = summarise(rows["current"], args, variants["current"])
-    if args.baseline:
-        figures["baseline"] = summarise(rows["baseline"], args, variants["baseline"])
+    if args.candidate:
+        figures["candidate"] = summarise(rows["candidate"], args, variants["candidate"])
     out = write_result("geometry_timing", figures, args.out)
     print(json.dumps({k: v for k, v in figures.items() if k != "rows"}
-                     | ({"baseline": {k: v for k, v in figures["baseline"].items() if k != "rows"}}
-                        if args.baseline else {})))
+                     | ({"candidate": {k: v for k, v in figures["candidate"].items() if k != "rows"}}
+                        if args.candidate else {})))
     print(f"written to {out}", file=sys.stderr)
 
 
