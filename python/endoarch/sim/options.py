@@ -5,7 +5,7 @@ The fields have the core's names and nesting (``options.contact.friction``,
 ``options.newton.step_tolerance``); lengths are in mm and speeds in mm/s where the core has m and
 m/s, everything else in the core's units (N, N/m, 1/s, rad, rad/s). The defaults are not restated
 here: each is read from the core's struct initialisers (cpp/include/endoarch/simulation.hpp,
-contact.hpp, integrator.hpp) when this module is imported, and :func:`to_core` is the one
+contact.hpp, rod_system.hpp) when this module is imported, and :func:`to_core` is the one
 conversion to the core's SI object. The core validates the values (a ValueError naming the field
 and its value in SI units); :func:`to_core` checks the types.
 
