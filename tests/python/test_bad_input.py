@@ -33,6 +33,7 @@ from hypothesis.extra import numpy as hnp  # noqa: E402
 
 from endoarch import _core  # noqa: E402
 from endoarch.anatomy import AorticArch, meshing  # noqa: E402
+from endoarch.anatomy.arch import SCALE_RANGE  # noqa: E402
 from endoarch.anatomy.io import load_arch, load_centerlines, load_mesh  # noqa: E402
 from endoarch.vtp import PolyData, write_vtp  # noqa: E402
 from endoarch.envs import AorticArchNav  # noqa: E402
@@ -278,11 +279,10 @@ def test_bad_geometry_reset_option_names_the_field(env, data, field):
     assert names(e.value, field), e.value
 
 
-@pytest.mark.xfail(strict=True, reason="anatomy arch.py _rotation_matrix: a non-numeric rotation is numpy's "
-                   "\"could not convert string to float: 'x'\", not naming rotation")
-def test_non_numeric_rotation_in_a_geometry_option_names_the_rotation(env):
-    with pytest.raises(ValueError, match="rotation"):
-        env.reset(options={"geometry": {"arch_type": "I", "seed": 0, "rotation": "x"}})
+@pytest.mark.parametrize("rotation", ["x", ["1", "a", "2"], [[1.0, 0.0], [0.0, 1.0, 0.0]], object()])
+def test_non_numeric_rotation_in_a_geometry_option_names_the_rotation(env, rotation):
+    with pytest.raises(ValueError, match="rotation must be None, 3 Euler angles .* of numbers, got"):
+        env.reset(options={"geometry": {"arch_type": "I", "seed": 0, "rotation": rotation}})
 
 
 @FEW
@@ -305,12 +305,21 @@ def test_evalset_index_without_an_evalset(env):
         env.reset(options={"evalset_index": 0})
 
 
-@pytest.mark.xfail(strict=True, reason="anatomy generator: no upper bound on the scales; width_scale=1e6 fails "
-                   "in meshing with numpy's 'array is too big' (width_scale=100 asks for a 223 GiB grid: "
-                   "MemoryError, or swapping where it fits), without naming width_scale")
-def test_absurd_scale_in_a_geometry_option_names_the_scale(env):
-    with pytest.raises(ValueError, match="width_scale"):
-        env.reset(options={"geometry": {"arch_type": "I", "seed": 0, "width_scale": 1e6}})
+@pytest.mark.parametrize("field", ["width_scale", "height_scale", "diameter_scale"])
+@pytest.mark.parametrize("value", [1e6, 100, 4.001, 0.249, 1e-9])
+def test_absurd_scale_in_a_geometry_option_names_the_scale(env, field, value):
+    # refused before meshing: width_scale=100 alone would ask the mesher for a grid of ~200 GiB
+    with pytest.raises(ValueError, match=rf"{field} must lie in \[0.25, 4\], got {re.escape(f'{value:g}')}"):
+        env.reset(options={"geometry": {"arch_type": "I", "seed": 0, field: value}})
+
+
+def test_scales_at_the_bounds_are_accepted():
+    assert SCALE_RANGE == (0.25, 4.0)  # the range the messages above quote
+    for scale in SCALE_RANGE:
+        arch = AorticArch.generate("I", 0, width_scale=scale, height_scale=scale, diameter_scale=scale)
+        unit = AorticArch.generate("I", 0)
+        np.testing.assert_allclose(arch["aorta"].radii, scale * unit["aorta"].radii)
+        np.testing.assert_allclose(arch["aorta"].centerline, scale * unit["aorta"].centerline)
 
 
 # =========================================================================== TrainConfig

@@ -30,6 +30,21 @@ def _check_positive(name: str, value) -> float:
     return value
 
 
+#: Accepted range of ``width_scale``, ``height_scale`` and ``diameter_scale`` (the paper varies
+#: 0.7-1.3). Below 0.25 the thinnest drawn arteries (radius ~3.9 mm) come within two voxels of
+#: the mesher's 0.7 mm grid; above 4 an arch is about a metre tall and its meshing grid needs
+#: several GB (the grid grows as width^2 * height).
+SCALE_RANGE = (0.25, 4.0)
+
+
+def _check_scale(name: str, value) -> float:
+    value = _check_positive(name, value)
+    lo, hi = SCALE_RANGE
+    if not lo <= value <= hi:
+        raise ValueError(f"{name} must lie in [{lo:g}, {hi:g}], got {value:g}")
+    return value
+
+
 def _check_seed(seed) -> int:
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
@@ -49,7 +64,13 @@ def _rotation_matrix(rotation) -> np.ndarray | None:
     """``None``, a (3, 3) rotation matrix, or 3 angles in radians (extrinsic x, y, z)."""
     if rotation is None:
         return None
-    r = np.asarray(rotation, dtype=float)
+    try:
+        r = np.asarray(rotation, dtype=float)
+    except (TypeError, ValueError):  # strings, ragged lists, objects
+        raise ValueError(f"rotation must be None, 3 Euler angles (rad) or a 3x3 matrix of numbers, "
+                         f"got {rotation!r}") from None
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"rotation must be finite, got {rotation!r}")
     if r.shape == (3,):
         from scipy.spatial.transform import Rotation
         return Rotation.from_euler("xyz", r).as_matrix()
@@ -189,13 +210,14 @@ class AorticArch:
         then each artery of the type in table order (its origin, then its control points).
         ``rotation`` (None, 3 extrinsic x-y-z angles in radians, or a 3x3 matrix) turns the
         arch about the insertion point; then ``width_scale`` multiplies x and y and
-        ``height_scale`` multiplies z. Radii are multiplied by ``diameter_scale`` only.
+        ``height_scale`` multiplies z. Radii are multiplied by ``diameter_scale`` only. Each
+        scale must lie in :data:`SCALE_RANGE` ([0.25, 4]).
         """
         arch_type = _check_arch_type(arch_type)
         seed = _check_seed(seed)
-        w = _check_positive("width_scale", width_scale)
-        h = _check_positive("height_scale", height_scale)
-        d = _check_positive("diameter_scale", diameter_scale)
+        w = _check_scale("width_scale", width_scale)
+        h = _check_scale("height_scale", height_scale)
+        d = _check_scale("diameter_scale", diameter_scale)
         rot = _rotation_matrix(rotation)
 
         rng = np.random.default_rng(seed)

@@ -8,7 +8,7 @@ from typing import Any, Sequence, Union
 
 import numpy as np
 
-from .arch import AorticArch, _check_arch_type, _check_positive, _check_seed
+from .arch import AorticArch, _check_arch_type, _check_scale, _check_seed
 from .arch_types import PAPER_ARCH_TYPES
 
 #: Seeds are drawn from [0, SEED_RANGE) when no seed list is given (as in the paper).
@@ -22,7 +22,7 @@ def _intervals(name: str, spec: ScaleSpec) -> tuple[Interval, ...]:
     """Normalise a scale spec: a number (fixed), (lo, hi), or a list of (lo, hi) pieces
     whose union is sampled uniformly (e.g. [(0.7, 0.88), (1.12, 1.3)])."""
     if np.isscalar(spec):
-        v = _check_positive(name, spec)
+        v = _check_scale(name, spec)
         return ((v, v),)
     spec = list(spec)
     if len(spec) == 2 and all(np.isscalar(x) for x in spec):
@@ -33,7 +33,7 @@ def _intervals(name: str, spec: ScaleSpec) -> tuple[Interval, ...]:
     for piece in spec:
         if np.isscalar(piece) or len(piece) != 2:
             raise ValueError(f"{name}: each interval must be (lo, hi), got {piece!r}")
-        lo, hi = (_check_positive(name, x) for x in piece)
+        lo, hi = (_check_scale(name, x) for x in piece)
         if hi < lo:
             raise ValueError(f"{name}: interval ({lo:g}, {hi:g}) has hi < lo")
         out.append((lo, hi))
@@ -57,9 +57,10 @@ class GeometryDistribution:
     ``arch_types``: types to pick from uniformly (default the paper's six; "V" resolves to
     Va / Vb inside the generator). ``seeds``: a seed list, or ``None`` for every seed of
     ``seed_range`` = [lo, hi) (default the full range [0, 2**31); two disjoint ranges give a
-    training and an evaluation distribution that share no arch). ``width_scale`` / ``height_scale`` / ``diameter_scale``: a number, an
-    interval (lo, hi), or a union of intervals. ``sample(rng)`` draws type, seed, width,
-    height and diameter scale in that order.
+    training and an evaluation distribution that share no arch). ``width_scale`` / ``height_scale`` /
+    ``diameter_scale``: a number, an interval (lo, hi), or a union of intervals, within
+    :data:`~endoarch.anatomy.arch.SCALE_RANGE`. ``sample(rng)`` draws type, seed, width, height and
+    diameter scale in that order.
     """
 
     arch_types: tuple[str, ...] = PAPER_ARCH_TYPES
