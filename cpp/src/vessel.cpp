@@ -289,6 +289,55 @@ DistanceSample VesselMesh::signed_from_face(const Vector3d& p, int face) const {
   return s;
 }
 
+// ---------------------------------------------------------------------------------------------
+// Points far outside. Some 1e14 bounding-box diagonals out, the distances to the faces differ by
+// less than their rounding, so FCL (and the pseudo-normal sign of whichever face it picks) fails: a
+// point reads as inside, or, once the squared distance overflows, comes back with face -1 and NaN
+// (tests/python/test_bad_input.py, test_exact_queries_of_far_points_are_outside_and_finite). Such a
+// point is outside the mesh (it is outside its bounding box), and its closest wall point is the
+// mesh's support vertex in its direction: the distance from p differs from the true one by at most
+// diagonal^2 / |p - box|, which beyond kFarDiagonals diagonals is below the rounding of the
+// distance itself. Normal queries never come near the threshold, so their path is unchanged.
+namespace {
+
+constexpr double kFarDiagonals = 1e9;
+
+bool is_far(const VesselMesh& mesh, const Vector3d& p) {
+  const double reach = kFarDiagonals * mesh.bounds().diagonal().norm();
+  return mesh.bounds().squaredExteriorDistance(p) > reach * reach;  // an overflow to inf is far too
+}
+
+// Closest point, distance (clamped to the largest double when it overflows) and outward unit
+// direction p - q of a far point, computed without squaring its coordinates.
+struct FarClosest {
+  MeshClosest closest;
+  Vector3d direction;
+};
+
+FarClosest far_closest(const VesselMesh& mesh, const Vector3d& p) {
+  const Vector3d rel = p - mesh.bounds().center();
+  const Vector3d u = rel / rel.cwiseAbs().maxCoeff();  // direction of p, unnormalised
+  // Over the faces' corners rather than the vertex list: a vertex of no face is not on the wall.
+  const auto& tri = mesh.triangles();
+  int face = 0;
+  Vector3d q = tri[0][0];
+  double support = -std::numeric_limits<double>::infinity();
+  for (std::size_t f = 0; f < tri.size(); ++f)
+    for (const Vector3d& corner : tri[f])
+      if (corner.dot(u) > support) {
+        support = corner.dot(u);
+        face = static_cast<int>(f);
+        q = corner;
+      }
+  const Vector3d diff = p - q;
+  const double scale = diff.cwiseAbs().maxCoeff();
+  const Vector3d unit = (diff / scale).normalized();
+  const double distance = std::min(scale * (diff / scale).norm(), std::numeric_limits<double>::max());
+  return {{distance, q, face}, unit};
+}
+
+}  // namespace
+
 // FCL point query: a sphere of radius 0 against the mesh BVH. FCL 0.7's mesh-sphere distance
 // leaves the leaf distance uninitialised when the sphere touches a triangle (sphereTriangleDistance
 // with nearest points returns false without writing it), so a point ON the wall would read garbage.
@@ -296,6 +345,7 @@ DistanceSample VesselMesh::signed_from_face(const Vector3d& p, int face) const {
 // reported triangles. Otherwise no triangle is within the probe radius and the distance is defined.
 // FCL chooses the face; the closest point and its feature are recomputed here exactly.
 MeshClosest VesselMesh::closest(const Vector3d& p) const {
+  if (is_far(*this, p)) return far_closest(*this, p).closest;
   const Impl& m = *impl_;
   fcl::Transform3d tf_mesh = fcl::Transform3d::Identity();
   fcl::Transform3d tf_point = fcl::Transform3d::Identity();
@@ -329,7 +379,13 @@ MeshClosest VesselMesh::closest(const Vector3d& p) const {
   return {std::sqrt(best_sq), best_point, best_face};
 }
 
-DistanceSample VesselMesh::signed_distance(const Vector3d& p) const { return signed_from_face(p, closest(p).face); }
+DistanceSample VesselMesh::signed_distance(const Vector3d& p) const {
+  if (is_far(*this, p)) {
+    const FarClosest c = far_closest(*this, p);
+    return {-c.closest.distance, -c.direction, true};  // outside; grad(phi) points back to the wall
+  }
+  return signed_from_face(p, closest(p).face);
+}
 
 // ---------------------------------------------------------------------------------------------
 // SDF build. Exact distances at ~10^7 nodes are too many for FCL's per-query overhead, and even
@@ -928,7 +984,12 @@ struct VesselSdf::Store {
 
 static_assert(VesselSdf::kBrick == kBrick && VesselSdf::kBrickSize == kBrickSize, "brick layout");
 
-DistanceSample VesselSdf::exact(const Vector3d& p) const { return mesh_->signed_from_face(p, store_->tree.nearest(p, -1)); }
+DistanceSample VesselSdf::exact(const Vector3d& p) const {
+  // A far point takes the mesh's far path (no FCL hierarchy there either): the tree's nearest face
+  // is as unreliable as FCL's at such distances.
+  if (is_far(*mesh_, p)) return mesh_->signed_distance(p);
+  return mesh_->signed_from_face(p, store_->tree.nearest(p, -1));
+}
 
 VesselSdf::~VesselSdf() = default;
 

@@ -340,6 +340,39 @@ TEST(VesselMesh, BoxSignedDistanceIsExactIncludingEdgesAndCorners) {
   }
 }
 
+// Far outside, in random directions from 10 cm to 1e150 m: the exact queries stay outside and match the
+// analytic distance (a corner's, off every axis) on both sides of the far path's threshold (1e9
+// diagonals, ~1e7 m here) and through the distances where FCL's own face choice fails (~1e12 m and up).
+TEST(VesselMesh, FarPointsAreOutsideAtTheAnalyticDistance) {
+  const Vector3d e(2e-3, 3e-3, 4e-3);
+  auto mesh = std::make_shared<const VesselMesh>(box_mesh(e));
+  SdfOptions o;
+  o.lazy = true;
+  const VesselSdf sdf(mesh, o);
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0), exponent(-1.0, 150.0);
+  for (int i = 0; i < 2000; ++i) {
+    const Vector3d p = std::pow(10.0, exponent(rng)) * Vector3d(u(rng), u(rng), u(rng)).normalized();
+    const double exact = analytic_box_sdf(p, e);
+    ASSERT_LT(exact, 0.0);
+    for (const DistanceSample& s : {mesh->signed_distance(p), sdf.exact(p)}) {
+      ASSERT_NEAR(s.value / exact, 1.0, 1e-14) << p.transpose();
+      ASSERT_NEAR(s.gradient.norm(), 1.0, 1e-12) << p.transpose();
+      ASSERT_LT(s.gradient.dot(p), 0.0) << p.transpose();  // back towards the box
+    }
+    const MeshClosest c = mesh->closest(p);
+    ASSERT_NEAR(c.distance / -exact, 1.0, 1e-14) << p.transpose();
+    ASSERT_GE(c.face, 0);
+    ASSERT_LT(c.face, mesh->num_faces());
+    ASSERT_FALSE(mesh->contains(p));
+  }
+  // Beyond the range of a squared distance, and of the distance itself (clamped to the largest double).
+  const double big = std::numeric_limits<double>::max();
+  EXPECT_NEAR(mesh->signed_distance(Vector3d(1e300, 0.0, 0.0)).value / -1e300, 1.0, 1e-15);
+  EXPECT_EQ(mesh->signed_distance(Vector3d(big, -big, big)).value, -big);
+  EXPECT_TRUE(mesh->signed_distance(Vector3d(big, -big, big)).gradient.allFinite());
+}
+
 // Capped tube (radius 1-5 mm): analytic cylinder within the polygon's sagitta a(1 - cos(pi/n)).
 TEST(VesselMesh, TubeSignedDistanceMatchesAnalytic) {
   for (double a : {1e-3, 5e-3}) {

@@ -645,10 +645,8 @@ def test_from_file_stl_claiming_four_billion_triangles_is_quick(files):
 
 
 # =========================================================================== bindings: VesselMesh / VesselSdf
-def point_arrays(finite: bool, huge: bool = True):
+def point_arrays(finite: bool):
     elements = st.floats(-1.0, 1.0) if finite else st.floats(allow_nan=True, allow_infinity=True, width=64)
-    if not huge:  # far points break the exact queries: test_exact_queries_of_far_points_...
-        elements = st.one_of(st.floats(-10.0, 10.0), NON_FINITE)
     return hnp.arrays(np.float64, hnp.array_shapes(min_dims=0, max_dims=3, max_side=5), elements=elements)
 
 
@@ -681,7 +679,7 @@ def test_sdf_sample_any_array(box_sdf, points):
 
 
 @SOME
-@given(points=point_arrays(finite=False, huge=False), query=st.sampled_from(["signed_distance", "closest", "contains"]))
+@given(points=point_arrays(finite=False), query=st.sampled_from(["signed_distance", "closest", "contains"]))
 def test_exact_mesh_queries_any_array(box_vessel, box_sdf, points, query):
     ok_shape = points.shape == (3,) or (points.ndim == 2 and points.shape[1] == 3)
     for fn in (getattr(box_vessel.core, query), box_sdf.sample_exact):

@@ -102,6 +102,10 @@ class VesselMesh {
 
   // Exact queries, FCL as the geometric engine (OBBRSS BVH, exact point-triangle distance);
   // tens of microseconds each: the reference path and the refinement of points in contact.
+  // A point more than 1e9 bounding-box diagonals from the box, where FCL's face choice drowns
+  // in rounding, is answered as outside, its closest point the mesh's support vertex in its
+  // direction (exact to the rounding of the distance there; a distance that overflows a double
+  // reads as the largest double).
   MeshClosest closest(const Eigen::Vector3d& p) const;
   DistanceSample signed_distance(const Eigen::Vector3d& p) const;  // in_band is always true
   bool contains(const Eigen::Vector3d& p) const { return signed_distance(p).value > 0.0; }
