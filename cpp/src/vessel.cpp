@@ -1015,6 +1015,15 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
     throw std::invalid_argument("VesselSdf: band must be positive and finite");
   if (!(options.band_outside > 0.0) || !std::isfinite(options.band_outside))
     throw std::invalid_argument("VesselSdf: band_outside must be positive and finite");
+  // A cell wider than the band cannot resolve it: the trilinear value then mixes exact distances
+  // with the clamp values beyond, and a grid as coarse as the lumen reads its inside as outside.
+  const double thinner = std::min(options.band, options.band_outside);
+  if (options.spacing > thinner) {
+    std::ostringstream os;
+    os << "VesselSdf: spacing must be <= min(band, band_outside) = " << thinner << " m, got " << options.spacing
+       << " m";
+    throw std::invalid_argument(os.str());
+  }
   h_ = options.spacing;
   inv_h_ = 1.0 / h_;
   band_ = options.band;

@@ -701,6 +701,11 @@ TEST(VesselSdf, RejectsBadOptions) {
   o = SdfOptions{};
   o.spacing = 1e-9;  // 2 mm box at 1 nm: far too many bricks
   EXPECT_THROW(VesselSdf(mesh, o), std::invalid_argument);
+  o = SdfOptions{};
+  o.spacing = 1.5e-3;  // coarser than the 1 mm outside band
+  EXPECT_THROW(VesselSdf(mesh, o), std::invalid_argument);
+  o.band_outside = 2e-3;  // both bands 2 mm: 1.5 mm is fine
+  EXPECT_NO_THROW(VesselSdf(mesh, o));
 }
 
 

@@ -923,13 +923,20 @@ def test_simulation_insertion_arguments(box_vessel, which, value):
         assert np.all(np.isfinite(s.wire_positions())) and np.isclose(np.linalg.norm(s.insertion_direction), 1)
 
 
-@pytest.mark.xfail(strict=True, reason="VesselSdf (cpp vessel / sim wrapper) takes any spacing: a grid coarser than "
-                   "the vessel (sdf_spacing=50 mm in a 20 mm box) fails as 'insertion_point lies outside the vessel "
-                   "lumen (signed distance -14.5 mm)', not naming sdf_spacing")
 def test_simulation_with_a_coarse_field(box):
+    # unchecked, a 50 mm grid in the 20 mm box read the insertion point as outside the lumen
     vessel = VesselMesh.from_mm(*box)
-    with pytest.raises(ValueError, match="spacing"):
+    with pytest.raises(ValueError, match=r"spacing must be <= min\(band, band_outside\) = 0.001 m, got 0.05 m"):
         Simulation(WireSpec.jtip_paper(), vessel, [0.0, 0.0, -190.0], [0.0, 0.0, 1.0], sdf_spacing=50.0)
+
+
+def test_field_spacing_is_bounded_by_the_thinner_band(box_vessel):
+    with pytest.raises(ValueError, match=r"spacing must be <= min\(band, band_outside\) = 0.0005 m, got 0.0006 m"):
+        _core.VesselSdf(box_vessel.core, spacing=6e-4, band=2e-3, band_outside=5e-4)
+    # at the bound the field still resolves its band: 0.6 mm inside the box's +x wall (x = 10 mm)
+    sdf = _core.VesselSdf(box_vessel.core, spacing=1e-3, band=2e-3, band_outside=1e-3)
+    value, _, in_band = sdf.sample([9.4e-3, 0.3e-3, 0.1e-3])
+    assert in_band and value == pytest.approx(0.6e-3, abs=0.1e-3)
 
 
 @pytest.mark.parametrize("direction", [[1e-320, 0.0, 0.0], [1e300, 1e300, 1e300]])

@@ -121,7 +121,7 @@ class VesselMesh {
 };
 
 struct SdfOptions {
-  double spacing = 2.5e-4;  // grid spacing h [m] (0.25 mm)
+  double spacing = 2.5e-4;  // grid spacing h [m] (0.25 mm); at most min(band, band_outside)
   double band = 2.0e-3;     // every point inside the lumen within `band` of the wall is covered [m]
   // Every point OUTSIDE the mesh within `band_outside` of the wall is covered [m]. Thinner than
   // the inside band by default: a wire point never gets more than ~0.5 mm past the wall, and the

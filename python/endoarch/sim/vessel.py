@@ -164,11 +164,12 @@ class VesselMesh:
                        threads: int = 0, lazy: bool = True) -> "_core.VesselSdf":
         """The narrow-band SDF (SI metres), made on first use and kept per option set.
 
-        ``band_mm``: depth into the lumen the field covers; ``band_outside_mm``: distance
-        outside the wall it covers (a wire point never gets far out); ``threads``: build
-        threads of an eager build, 0 = all cores; ``lazy``: build each brick of the field when
-        a query first reads it (the values are those of the eager build; ``sdf.stats`` counts
-        the bricks built). Query with ``sdf.sample(points_m)`` -> (values (N,) m, gradients
+        ``spacing_mm``: the grid step, at most ``min(band_mm, band_outside_mm)`` (a coarser grid
+        cannot resolve the band; the core's ValueError says so); ``band_mm``: depth into the
+        lumen the field covers; ``band_outside_mm``: distance outside the wall it covers (a wire
+        point never gets far out); ``threads``: build threads of an eager build, 0 = all cores;
+        ``lazy``: build each brick of the field when a query first reads it (the values are
+        those of the eager build; ``sdf.stats`` counts the bricks built). Query with ``sdf.sample(points_m)`` -> (values (N,) m, gradients
         (N, 3), in_band (N,)); ``sdf.sample_exact`` is the exact reference path.
         """
         for name, value in (("spacing_mm", spacing_mm), ("band_mm", band_mm), ("band_outside_mm", band_outside_mm)):
