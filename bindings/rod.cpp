@@ -7,6 +7,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <cmath>
 #include <sstream>
 #include <stdexcept>
 
@@ -21,20 +22,28 @@ struct SolverError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+using Array = endoarch_bindings::DoubleArray;
 
-// (rows, cols) float64 array from any array-like; raises ValueError naming the argument.
+// Static solves split the load into at most this many equal increments: each is a full Newton
+// solve, and large deflections need tens of them, not thousands.
+constexpr int kMaxLoadSteps = 1000;
+
+// Rows of a matrix argument: any number of them, or (kVector) a 1-d array of `cols` numbers.
+constexpr py::ssize_t kAnyRows = -1;
+constexpr py::ssize_t kVector = -2;
+
+// (rows, cols) float64 array from an array-like of real numbers (rows == kVector: shape (cols,));
+// raises ValueError (TypeError for a non-real dtype) naming the argument.
 Array as_matrix(const py::handle& obj, py::ssize_t rows, py::ssize_t cols, const char* name) {
-  Array a = Array::ensure(obj);
-  if (!a) throw py::value_error(std::string(name) + " must be an array of numbers");
-  const bool vector = rows == 1;
+  Array a = endoarch_bindings::as_real_array(obj, name);
+  const bool vector = rows == kVector;
   const bool ok = vector ? (a.ndim() == 1 && a.shape(0) == cols)
-                         : (a.ndim() == 2 && (rows < 0 || a.shape(0) == rows) && a.shape(1) == cols);
+                         : (a.ndim() == 2 && (rows == kAnyRows || a.shape(0) == rows) && a.shape(1) == cols);
   if (!ok) {
     std::ostringstream os;
     os << name << " must have shape ";
     if (vector) os << "(" << cols << ",)";
-    else os << "(" << (rows < 0 ? std::string("N") : std::to_string(rows)) << ", " << cols << ")";
+    else os << "(" << (rows == kAnyRows ? std::string("N") : std::to_string(rows)) << ", " << cols << ")";
     os << ", got (";
     for (py::ssize_t i = 0; i < a.ndim(); ++i) os << (i ? ", " : "") << a.shape(i);
     os << (a.ndim() == 1 ? ",)" : ")");
@@ -47,12 +56,12 @@ Array as_matrix(const py::handle& obj, py::ssize_t rows, py::ssize_t cols, const
 }
 
 Vec3 as_vec3(const py::handle& obj, const char* name) {
-  const Array a = as_matrix(obj, 1, 3, name);
+  const Array a = as_matrix(obj, kVector, 3, name);
   return Vec3(a.data()[0], a.data()[1], a.data()[2]);
 }
 
 Quat as_quat(const py::handle& obj, const char* name) {
-  const Array a = as_matrix(obj, 1, 4, name);
+  const Array a = as_matrix(obj, kVector, 4, name);
   const Quat q(a.data()[0], a.data()[1], a.data()[2], a.data()[3]);
   if (std::abs(q.norm() - 1.0) > 1e-6)
     throw py::value_error(std::string(name) + " must be a unit quaternion (w, x, y, z)");
@@ -202,7 +211,7 @@ void bind_rod(py::module_& m) {
            "section gives its own num_elements.")
       .def_static("from_rest_shape",
                   [](const py::handle& positions, const py::handle& orientations, const Section& material) {
-                    const std::vector<Vec3> x = rows_vec3(positions, -1, "positions");
+                    const std::vector<Vec3> x = rows_vec3(positions, kAnyRows, "positions");
                     const std::vector<Quat> q = rows_quat(orientations, static_cast<py::ssize_t>(x.size()), "orientations");
                     return RodSystem(build_rod_model_from_rest_shape(x, q, material));
                   },
@@ -257,7 +266,23 @@ void bind_rod(py::module_& m) {
            py::arg("node"), py::arg("moment"), "conservative nodal moment, world frame, N m (see integrator.hpp)")
       .def("set_gravity", [](RodSystem& r, const py::handle& g) { r.set_gravity(as_vec3(g, "gravity")); }, py::arg("gravity"), "m/s^2")
       .def("clear_loads", &RodSystem::clear_loads)
-      .def_readwrite("damping_rate", &RodSystem::damping_rate, "mass-proportional viscous drag alpha, 1/s")
+      .def_property("damping_rate", [](const RodSystem& r) { return r.damping_rate; },
+                    [](RodSystem& r, const py::handle& value) {
+                      double alpha = 0.0;
+                      try {
+                        alpha = value.cast<double>();
+                      } catch (const py::cast_error&) {
+                        throw py::type_error("damping_rate must be a number, got " + std::string(py::repr(value)));
+                      }
+                      // A negative drag feeds energy in; NaN would fail every later step.
+                      if (!(std::isfinite(alpha) && alpha >= 0.0)) {
+                        std::ostringstream os;
+                        os << "damping_rate must be a finite number >= 0 (1/s), got " << alpha;
+                        throw py::value_error(os.str());
+                      }
+                      r.damping_rate = alpha;
+                    },
+                    "mass-proportional viscous drag alpha, 1/s (finite, >= 0)")
       .def_property("linear_solver",
                     [](const RodSystem& r) { return r.linear_solver == LinearSolverKind::Cholmod ? "cholmod" : "block_tridiagonal"; },
                     [](RodSystem& r, const std::string& k) {
@@ -267,6 +292,9 @@ void bind_rod(py::module_& m) {
                     })
       .def("solve_static",
            [](RodSystem& r, int load_steps, int max_iterations, double tolerance, bool check) {
+             if (load_steps > kMaxLoadSteps)
+               throw py::value_error("load_steps must be <= " + std::to_string(kMaxLoadSteps) + ", got " +
+                                     std::to_string(load_steps));
              const NewtonOptions o = newton_options(max_iterations, tolerance);
              SolveReport rep;
              {
@@ -276,7 +304,8 @@ void bind_rod(py::module_& m) {
              return checked(rep, check, "static solve");
            },
            py::arg("load_steps") = 1, py::arg("max_iterations") = 60, py::arg("tolerance") = 1e-10, py::arg("check") = true,
-           "Static equilibrium by Newton with load stepping. Raises SolverError on failure unless check=False.")
+           "Static equilibrium by Newton with load stepping (1 to 1000 equal load increments). Raises SolverError "
+           "on failure unless check=False.")
       .def("step",
            [](RodSystem& r, double dt, int max_iterations, double tolerance, bool check) {
              const NewtonOptions o = newton_options(max_iterations, tolerance);

@@ -3,6 +3,8 @@
 // millimetre boundary is python/endoarch/sim/vessel.py.
 #include "endoarch/vessel.hpp"
 
+#include "arrays.hpp"
+
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -19,7 +21,8 @@ using namespace endoarch;
 
 namespace {
 
-using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+using Array = endoarch_bindings::DoubleArray;
+using endoarch_bindings::as_real_array;
 
 std::string shape_of(const py::array& a) {
   std::ostringstream os;
@@ -29,10 +32,10 @@ std::string shape_of(const py::array& a) {
   return os.str();
 }
 
-// (N, 3) float64 C-ordered array from any array-like; ValueError naming the argument.
+// (N, 3) float64 C-ordered array from an array-like of real numbers; ValueError (TypeError for
+// complex, string or object input) naming the argument.
 Array as_rows3(const py::handle& obj, const char* name, bool require_finite) {
-  Array a = Array::ensure(obj);
-  if (!a) throw py::value_error(std::string(name) + " must be an array of numbers");
+  Array a = as_real_array(obj, name);
   if (a.ndim() != 2 || a.shape(1) != 3)
     throw py::value_error(std::string(name) + " must have shape (N, 3), got " + shape_of(a));
   if (require_finite) {
@@ -82,8 +85,7 @@ Eigen::Vector3d point3(const Array& a, py::ssize_t i) {
 // A query argument: a single point (3,) or an (N, 3) array. Returns the (N, 3) view and
 // whether the input was a single point (the result is then unwrapped).
 std::pair<Array, bool> as_points(const py::handle& obj, const char* name, bool require_finite) {
-  Array a = Array::ensure(obj);
-  if (!a) throw py::value_error(std::string(name) + " must be an array of numbers");
+  Array a = as_real_array(obj, name);
   if (a.ndim() == 1) {
     if (a.shape(0) != 3) throw py::value_error(std::string(name) + " must have shape (3,) or (N, 3), got " + shape_of(a));
     return {as_rows3(a.reshape({py::ssize_t(1), py::ssize_t(3)}), name, require_finite), true};

@@ -66,7 +66,11 @@ void WireSpec::validate() const {
       if (!std::isfinite(s.plane_angle))
         throw std::invalid_argument(where + ": plane_angle must be finite");
     }
-    if (s.num_elements < 0) throw std::invalid_argument(where + ": num_elements must be >= 0");
+    if (s.num_elements < 0 || s.num_elements > kMaxElements) {
+      std::ostringstream os;
+      os << where << ": num_elements must lie in [0, " << kMaxElements << "], got " << s.num_elements;
+      throw std::invalid_argument(os.str());
+    }
   }
 }
 
@@ -135,11 +139,27 @@ std::vector<int> elements_per_section(const WireSpec& spec, int num_elements) {
   const size_t ns = spec.sections.size();
   std::vector<int> counts(ns, 0);
   bool all_given = true;
+  long long given = 0;  // each section is within kMaxElements (validate), their sum may not be
   for (size_t i = 0; i < ns; ++i) {
     counts[i] = spec.sections[i].num_elements;
     all_given = all_given && counts[i] > 0;
+    given += counts[i];
   }
-  if (all_given) return counts;
+  if (all_given) {
+    if (given > kMaxElements) {
+      std::ostringstream os;
+      os << "the sections' num_elements add up to " << given << ", more than the " << kMaxElements
+         << " elements a rod may have";
+      throw std::invalid_argument(os.str());
+    }
+    return counts;
+  }
+  if (num_elements > kMaxElements) {
+    std::ostringstream os;
+    os << "num_elements must be <= " << kMaxElements << " (about 5 KB of solver memory per element), got "
+       << num_elements;
+    throw std::invalid_argument(os.str());
+  }
   if (num_elements < static_cast<int>(ns)) {
     std::ostringstream os;
     os << "num_elements must be >= the number of sections (" << ns << ") when the sections do not "
@@ -231,6 +251,9 @@ RodModel build_rod_model_from_rest_shape(const std::vector<Vec3>& positions,
   if (positions.size() < 2)
     throw std::invalid_argument("rest shape: at least 2 nodes are needed, got " +
                                 std::to_string(positions.size()));
+  if (positions.size() > static_cast<std::size_t>(kMaxElements) + 1)
+    throw std::invalid_argument("rest shape: at most " + std::to_string(kMaxElements + 1) + " nodes (" +
+                                std::to_string(kMaxElements) + " elements), got " + std::to_string(positions.size()));
   if (orientations.size() != positions.size())
     throw std::invalid_argument("rest shape: orientations must have one quaternion per node");
   Section probe = material;

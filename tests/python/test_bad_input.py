@@ -715,24 +715,52 @@ def test_core_vessel_mesh_takes_non_contiguous_arrays(box):
         assert _core.VesselMesh(vv, ff).volume == pytest.approx(ref)
 
 
-@pytest.mark.xfail(strict=True, reason="bindings/vessel.cpp as_rows3 force-casts: complex vertices lose their "
-                   "imaginary part and numeric strings parse, silently (VesselMesh.from_mm refuses both)")
-@pytest.mark.parametrize("dtype", [np.complex128, np.dtype("U8")])
-def test_core_vessel_mesh_refuses_complex_and_string_vertices(box, dtype):
+@pytest.mark.parametrize("dtype", [np.complex128, np.dtype("U8"), np.dtype("S8"), object])
+def test_core_vessel_mesh_refuses_complex_and_string_vertices(box, box_vessel, box_sdf, dtype):
+    # force-casting would drop the imaginary part or parse the strings, silently
     v, f = box
-    with pytest.raises((ValueError, TypeError), match="vertices"):
+    with pytest.raises(TypeError, match=r"vertices must be an array of real numbers, got dtype"):
         _core.VesselMesh(v.astype(dtype), f)
+    points = np.zeros((2, 3)).astype(dtype)
+    for query in (box_vessel.core.signed_distance, box_vessel.core.closest, box_sdf.sample):
+        with pytest.raises(TypeError, match=r"points must be an array of real numbers, got dtype"):
+            query(points)
 
 
-@pytest.mark.xfail(strict=True, reason="cpp/src/vessel.cpp exact queries far outside (>= ~3.5e13 m here): "
-                   "signed_distance([1e15, 0, 0]) = +1e15 (inside) and contains() True; at 1e155 m the value is NaN or "
-                   "-inf (varies) with a garbage gradient, closest() returns face -1 and distance inf (FCL/Eigen "
-                   "also print 'too many iterations in Jacobi transform')")
-@pytest.mark.parametrize("x", [1e15, 1e155])
-def test_exact_queries_of_far_points_are_outside_and_finite(box_vessel, x):
-    value, grad = box_vessel.core.signed_distance([x, 0.0, 0.0])
-    assert math.isfinite(value) and value < 0 and np.all(np.isfinite(grad))
-    assert not box_vessel.core.contains([x, 0.0, 0.0])
+def test_core_vessel_mesh_takes_integer_and_bool_arrays(box):
+    v, f = box
+    ref = _core.VesselMesh(v, f)
+    assert _core.VesselMesh(v.astype(np.int64), f).volume == ref.volume  # the box's corners are integers (mm)
+    assert ref.contains(np.zeros(3, dtype=np.int32)) and ref.contains(np.zeros(3, dtype=bool))
+
+
+# Beyond 1e9 bounding-box diagonals (4e8 m for the box) the core answers without FCL, whose face choice
+# fails some 1e14 diagonals out (3.5e13 m: signed_distance([1e15, 0, 0]) read +1e15, inside). Either
+# side of that threshold the answer is the distance to the box's +x face at x = 10 mm.
+@pytest.mark.parametrize("x", [1e3, 1e8, 1e10, 1e15, 1e155, 1e300])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_exact_queries_of_far_points_are_outside_and_finite(box_vessel, box_sdf, x, sign):
+    p = [sign * x, 0.0, 0.0]
+    expected = x - 0.01  # m
+    for value, grad in (box_vessel.core.signed_distance(p), box_sdf.sample_tree(p)[:2], box_sdf.sample_exact(p)[:2]):
+        assert value == pytest.approx(-expected, rel=1e-14)
+        # back towards the wall: within the angle the box (0.2 m half-length) subtends, and the
+        # distances to its points are equal to rounding well before the far path takes over
+        np.testing.assert_allclose(grad, [-sign, 0.0, 0.0], rtol=0, atol=0.21 / x)
+    distance, point, face = box_vessel.core.closest(p)
+    assert distance == pytest.approx(expected, rel=1e-14) and point[0] == pytest.approx(sign * 0.01)
+    assert 0 <= face < box_vessel.core.num_faces
+    assert not box_vessel.core.contains(p)
+
+
+def test_exact_queries_of_the_farthest_points_stay_finite(box_vessel, box_sdf):
+    big = np.finfo(float).max
+    points = np.array([[big, big, big], [-big, big, -big], [big, 0.0, 0.0]])
+    values, grads = box_vessel.core.signed_distance(points)
+    assert np.all(np.isfinite(grads)) and np.allclose(np.linalg.norm(grads, axis=1), 1.0)
+    assert list(values) == [-big, -big, pytest.approx(-big)]  # |p| overflows a double: the largest one
+    assert np.array_equal(box_sdf.sample_tree(points)[0], values)
+    assert not np.any(box_vessel.core.contains(points))
 
 
 # =========================================================================== bindings: Rod
@@ -803,21 +831,34 @@ def test_rod_from_rest_shape_arrays(n, nan):
             assert Rod.from_rest_shape(xv, qv, material).num_nodes == n
 
 
-@pytest.mark.xfail(strict=True, reason="bindings/rod.cpp as_matrix takes rows == 1 to mean a vector: one node "
-                   "gives 'orientations must have shape (4,), got (1, 4)' instead of 'at least 2 nodes'")
 def test_rod_from_rest_shape_with_one_node():
+    # one row of orientations is a (1, 4) matrix, not a (4,) vector
     material = _core.Section(length=1.0, radius=0.445e-3, youngs_modulus=60e9)
-    with pytest.raises(ValueError, match="at least 2 nodes"):
+    with pytest.raises(ValueError, match="at least 2 nodes are needed, got 1"):
         Rod.from_rest_shape(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0, 0.0]]), material)
+    with pytest.raises(ValueError, match=r"orientations must have shape \(1, 4\), got \(4,\)"):
+        Rod.from_rest_shape(np.zeros((1, 3)), np.array([1.0, 0.0, 0.0, 0.0]), material)
 
 
-@pytest.mark.xfail(strict=True, reason="bindings/rod.cpp: damping_rate is a plain def_readwrite, so a negative or "
-                   "NaN drag is taken (NaN then fails every step as 'non-finite value')")
-@pytest.mark.parametrize("value", [-1.0, math.nan])
+@pytest.mark.parametrize("dtype", [np.complex128, np.dtype("U8"), object])
+def test_rod_array_arguments_refuse_non_real_dtypes(rod, dtype):
+    with pytest.raises(TypeError, match="force must be an array of real numbers, got dtype"):
+        rod.set_force(3, np.zeros(3).astype(dtype))
+    with pytest.raises(TypeError, match="positions must be an array of real numbers, got dtype"):
+        rod.set_state(rod.positions.astype(dtype), rod.orientations)
+
+
+@pytest.mark.parametrize("value", [-1.0, -1e-300, math.nan, math.inf, -math.inf])
 def test_rod_damping_rate_is_checked(value):
     r = Rod(WireSpec.straight_sample(0.1), 4)
-    with pytest.raises(ValueError, match="damping_rate"):
+    r.damping_rate = 2.5
+    with pytest.raises(ValueError, match=r"damping_rate must be a finite number >= 0 \(1/s\), got"):
         r.damping_rate = value
+    assert r.damping_rate == 2.5  # the refused value was not taken
+    with pytest.raises(TypeError, match="damping_rate must be a number, got 'x'"):
+        r.damping_rate = "x"
+    r.damping_rate = 0  # no drag is allowed
+    assert r.damping_rate == 0.0
 
 
 def run_limited(code: str, timeout: float, memory_bytes: int | None = None):
@@ -836,20 +877,36 @@ def run_limited(code: str, timeout: float, memory_bytes: int | None = None):
 CHECK = "\ntry:\n    {call}\nexcept ValueError as e:\n    print('VALUE_ERROR', e)\n"
 
 
-@pytest.mark.xfail(strict=True, reason="cpp rod: no upper bound on num_elements: Rod(spec, 10**7) allocates "
-                   "~50 GB (about 5 KB a node) and the process is OOM-killed (std::bad_alloc under a limit)")
-def test_rod_with_absurdly_many_elements_is_refused():
-    out = run_limited("from endoarch.sim import Rod, WireSpec" + CHECK.format(
-        call="Rod(WireSpec.straight_sample(0.1), 10**7)"), timeout=60, memory_bytes=2 << 30)
-    assert out is not None and "VALUE_ERROR" in out.stdout and "num_elements" in out.stdout, out
+# In a fresh interpreter under a 2 GB limit: without the bound (100 000 elements, rod.hpp kMaxElements)
+# Rod(spec, 10**7) would allocate ~50 GB (about 5 KB a node) and be OOM-killed.
+MANY_ELEMENTS = {
+    "num_elements must be <= 100000": "Rod(WireSpec.straight_sample(0.1), 10**7)",
+    "section 0.*num_elements must lie in \\[0, 100000\\], got 10000000":
+        "_core.Section(length=0.1, radius=4e-4, youngs_modulus=6e10, num_elements=10**7)",
+    "num_elements add up to 100002, more than the 100000":
+        "Rod(WireSpec([_core.Section(length=0.1, radius=4e-4, youngs_modulus=6e10, num_elements=50001)] * 2))",
+    "at most 100001 nodes \\(100000 elements\\), got 200000":
+        "Rod.from_rest_shape(np.c_[np.linspace(0, 1, 200000), np.zeros((200000, 2))], np.tile([1.0, 0, 0, 0], "
+        "(200000, 1)), _core.Section(length=1.0, radius=4e-4, youngs_modulus=6e10))",
+}
 
 
-@pytest.mark.xfail(strict=True, reason="cpp rod: no upper bound on load_steps: solve_static(load_steps=10**9) "
-                   "runs for hours (a hang)")
+@pytest.mark.parametrize("message", sorted(MANY_ELEMENTS))
+def test_rod_with_absurdly_many_elements_is_refused(message):
+    out = run_limited("import numpy as np\nfrom endoarch import _core\nfrom endoarch.sim import Rod, WireSpec"
+                      + CHECK.format(call=MANY_ELEMENTS[message]), timeout=120, memory_bytes=2 << 30)
+    assert out is not None and re.search("VALUE_ERROR .*" + message, out.stdout), out
+
+
 def test_rod_static_solve_with_absurdly_many_load_steps_is_refused():
+    # a fresh interpreter: without the bound, load_steps=10**9 runs for hours
     out = run_limited("from endoarch.sim import Rod, WireSpec\nr = Rod(WireSpec.straight_sample(0.1), 10)\n"
-                      "r.clamp(0)" + CHECK.format(call="r.solve_static(load_steps=10**9)"), timeout=5)
-    assert out is not None and "VALUE_ERROR" in out.stdout and "load_steps" in out.stdout, out
+                      "r.clamp(0)" + CHECK.format(call="r.solve_static(load_steps=10**9)"), timeout=120)
+    assert out is not None and "VALUE_ERROR load_steps must be <= 1000, got 1000000000" in out.stdout, out
+    r = Rod(WireSpec.straight_sample(0.1), 10)
+    r.clamp(0)
+    with pytest.raises(ValueError, match="load_steps must be <= 1000, got 1001"):
+        r.solve_static(load_steps=1001)
 
 
 # =========================================================================== Simulation (mm wrapper)

@@ -40,6 +40,7 @@ struct Section {
   double arc_radius = 0.0;       // m, radius of curvature of an Arc section, > 0
   double plane_angle = 0.0;      // rad, rotation of the arc's bending plane about the tangent
   int num_elements = 0;          // elements in this section when discretised; 0 = decided by the rod
+                                 // (at most kMaxElements)
 };
 
 // Cross-section stiffnesses of a solid circular section (Timoshenko with shear factor 0.9).
@@ -101,9 +102,15 @@ struct RodModel {
   int num_elements() const { return num_nodes - 1; }
 };
 
+// Most elements a rod may have (std::invalid_argument beyond): the solver holds about 5 KB per node,
+// so this is about 0.5 GB, and elements far shorter than the wire's radius mean nothing to a beam
+// model anyway (a 450 mm wire at this count has 4.5 um elements).
+constexpr int kMaxElements = 100000;
+
 // Discretise a spec. If every section has num_elements > 0 those counts are used; otherwise
 // num_elements (> 0) is distributed over the sections in proportion to their length (at least one
-// per section). Nodes sit on the section borders, so arcs are represented exactly.
+// per section). Nodes sit on the section borders, so arcs are represented exactly. At most
+// kMaxElements in all.
 RodModel build_rod_model(const WireSpec& spec, int num_elements);
 
 // A model from an explicit rest shape: node positions and orientations (local x = tangent) with a
