@@ -102,6 +102,10 @@ class VesselMesh {
 
   // Exact queries, FCL as the geometric engine (OBBRSS BVH, exact point-triangle distance);
   // tens of microseconds each: the reference path and the refinement of points in contact.
+  // A point more than 1e9 bounding-box diagonals from the box, where FCL's face choice drowns
+  // in rounding, is answered as outside, its closest point the mesh's support vertex in its
+  // direction (exact to the rounding of the distance there; a distance that overflows a double
+  // reads as the largest double).
   MeshClosest closest(const Eigen::Vector3d& p) const;
   DistanceSample signed_distance(const Eigen::Vector3d& p) const;  // in_band is always true
   bool contains(const Eigen::Vector3d& p) const { return signed_distance(p).value > 0.0; }
@@ -117,7 +121,7 @@ class VesselMesh {
 };
 
 struct SdfOptions {
-  double spacing = 2.5e-4;  // grid spacing h [m] (0.25 mm)
+  double spacing = 2.5e-4;  // grid spacing h [m] (0.25 mm); at most min(band, band_outside)
   double band = 2.0e-3;     // every point inside the lumen within `band` of the wall is covered [m]
   // Every point OUTSIDE the mesh within `band_outside` of the wall is covered [m]. Thinner than
   // the inside band by default: a wire point never gets more than ~0.5 mm past the wall, and the
