@@ -1,5 +1,5 @@
-// Bindings of the rod model and its solver (cpp/include/endoarch/{rod,integrator}.hpp).
-#include "endoarch/integrator.hpp"
+// Bindings of the rod model and its solver (cpp/include/endoarch/{rod,rod_system}.hpp).
+#include "endoarch/rod_system.hpp"
 
 #include "arrays.hpp"
 
@@ -263,7 +263,7 @@ void bind_rod(py::module_& m) {
       .def("set_force", [](RodSystem& r, int node, const py::handle& f) { r.set_node_force(node, as_vec3(f, "force")); },
            py::arg("node"), py::arg("force"), "dead nodal force, world frame, N")
       .def("set_moment", [](RodSystem& r, int node, const py::handle& mo) { r.set_node_moment(node, as_vec3(mo, "moment")); },
-           py::arg("node"), py::arg("moment"), "conservative nodal moment, world frame, N m (see integrator.hpp)")
+           py::arg("node"), py::arg("moment"), "conservative nodal moment, world frame, N m (see rod_system.hpp)")
       .def("set_gravity", [](RodSystem& r, const py::handle& g) { r.set_gravity(as_vec3(g, "gravity")); }, py::arg("gravity"), "m/s^2")
       .def("clear_loads", &RodSystem::clear_loads)
       .def_property("damping_rate", [](const RodSystem& r) { return r.damping_rate; },

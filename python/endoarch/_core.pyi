@@ -170,13 +170,13 @@ class Rod:
         """
     def set_moment(self, node: typing.SupportsInt | typing.SupportsIndex, moment: typing.Any) -> None:
         """
-        conservative nodal moment, world frame, N m (see integrator.hpp)
+        conservative nodal moment, world frame, N m (see rod_system.hpp)
         """
     def set_state(self, positions: typing.Any, orientations: typing.Any, velocities: typing.Any = None, angular_velocities: typing.Any = None) -> None:
         ...
     def solve_static(self, load_steps: typing.SupportsInt | typing.SupportsIndex = 1, max_iterations: typing.SupportsInt | typing.SupportsIndex = 60, tolerance: typing.SupportsFloat | typing.SupportsIndex = 1e-10, check: bool = True) -> SolveReport:
         """
-        Static equilibrium by Newton with load stepping. Raises SolverError on failure unless check=False.
+        Static equilibrium by Newton with load stepping (1 to 1000 equal load increments). Raises SolverError on failure unless check=False.
         """
     def step(self, dt: typing.SupportsFloat | typing.SupportsIndex, max_iterations: typing.SupportsInt | typing.SupportsIndex = 60, tolerance: typing.SupportsFloat | typing.SupportsIndex = 1e-10, check: bool = True) -> SolveReport:
         """
@@ -201,10 +201,10 @@ class Rod:
     @property
     def damping_rate(self) -> float:
         """
-        mass-proportional viscous drag alpha, 1/s
+        mass-proportional viscous drag alpha, 1/s (finite, >= 0)
         """
     @damping_rate.setter
-    def damping_rate(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+    def damping_rate(self, arg1: typing.Any) -> None:
         ...
     @property
     def elastic_energy(self) -> float:
