@@ -176,8 +176,7 @@ bool trial_tunnels(const WallContact& contact, const std::vector<Vec3>& trial_x,
                    int first) {
   // Only points that moved farther than the wall's outside reach plus their distance from the
   // wall since their linearisation can have got beyond it (ContactState::lin_reach); a distance
-  // test for the others (measured: 70% fewer field samples here than with the reach alone, 2% of
-  // the step).
+  // test for the others, so that most points skip the field sample here.
   // A point already beyond it in the current iterate (the predictor can put it there) does not
   // count: no trial could help that.
   for (size_t k = 0; k < contact.points.size(); ++k) {
