@@ -12,8 +12,10 @@ Exploration runs the untrained policy (stochastic SAC actions) in a type I arch 
 commands. The learner is timed on a replay of synthetic 150-step episodes (update cost does not
 depend on the data). ``--backend process ray`` times exploration with worker processes and with
 Ray actors (a local Ray started once for the whole bench), side by side at each ``--workers``
-count (the issue's target: Ray within 10% of the processes). Ends with one JSON line of the
-figures.
+count (the issue's target: Ray within 10% of the processes); with ``--rounds N`` each count is
+timed N times, the backends' order reversed every other round (this machine's speed drifts), and
+the median is reported. Ends with one JSON line of the figures, also written to --out (default
+bench/results/train_throughput.json).
 """
 
 from __future__ import annotations
@@ -23,11 +25,18 @@ import json
 import os
 import time
 
+import statistics
+import sys
+from pathlib import Path
+
 import numpy as np
 import torch
 
 from endoarch.rl import SAC, Episode, EpisodeReplay, apply_overrides, preset
 from endoarch.rl.collect import ProcessSource, env_spaces
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from provenance import write_result  # noqa: E402
 
 ENV = ["arch_types=['I']", "seeds=[0]", "width_scale=[1.0, 1.0]", "height_scale=[1.0, 1.0]",
        "diameter_scale=1.0"]
@@ -90,6 +99,9 @@ def main() -> None:
     p.add_argument("--embedders", nargs="+", default=["lstm", "ff", "none"])
     p.add_argument("--backend", nargs="+", choices=["process", "ray"], default=["process"],
                    help="exploration backends, timed side by side at each worker count")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="timings per backend and worker count (median reported; order alternates)")
+    p.add_argument("--out", default=None, help="JSON file (default bench/results/train_throughput.json)")
     args = p.parse_args()
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
@@ -104,17 +116,23 @@ def main() -> None:
         torch.manual_seed(0)
         sac = SAC(cfg, *env_spaces(cfg.env_kwargs()), device="cpu")
         ups = time_updates(sac, cfg, rep, args.seconds, rng)
-        explore = {}
+        explore, rounds = {}, {}
         for w in args.workers:
+            for k in range(args.rounds):
+                order = args.backend if k % 2 == 0 else args.backend[::-1]
+                for backend in order:
+                    sps_k = time_exploration(cfg, sac, w, args.seconds, backend=backend)[0]
+                    rounds.setdefault(f"{backend}-{w}", []).append(round(sps_k, 1))
+                    print(f"cpu-{emb:<5} {backend:<7} {w} workers {sps_k:6.0f} steps/s (round {k + 1})", flush=True)
             for backend in args.backend:
-                explore[f"{backend}-{w}"] = round(time_exploration(cfg, sac, w, args.seconds, backend=backend)[0], 1)
-                print(f"cpu-{emb:<5} {backend:<7} {w} workers {explore[f'{backend}-{w}']:6.0f} steps/s", flush=True)
+                explore[f"{backend}-{w}"] = round(statistics.median(rounds[f"{backend}-{w}"]), 1)
         sps = explore[f"{args.backend[0]}-{workers}"]
         both_sps, both_ups = time_exploration(
             cfg, sac, max(1, workers - 1), args.seconds, backend=args.backend[0],
             learner=lambda: sac.update(rep.sample(rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in)))
         r = {"preset": f"cpu-{emb}", "updates_per_s": round(ups, 1), "explore_steps_per_s": sps,
              "explore_steps_per_s_by_backend_workers": explore,
+             "explore_steps_per_s_rounds": rounds,
              "concurrent_explore_steps_per_s": round(both_sps, 1), "concurrent_updates_per_s": round(both_ups, 1),
              "batch": cfg.batch_size, "window": cfg.window, "burn_in": cfg.burn_in,
              "embed_dim": cfg.embed_dim, "hidden": cfg.hidden}
@@ -131,6 +149,8 @@ def main() -> None:
     if lstm:
         print(f"targets (cpu-lstm): >= 500 steps/s: {'met' if lstm['explore_steps_per_s'] >= 500 else 'NOT met'}; "
               f">= 25 updates/s: {'met' if lstm['updates_per_s'] >= 25 else 'NOT met'}")
+    results["seconds"], results["rounds"] = args.seconds, args.rounds
+    write_result("train_throughput", results, args.out)
     print(json.dumps(results))
 
 
