@@ -185,8 +185,40 @@ def env(d: dict) -> list[str]:
     return lines
 
 
+def throughput(d: dict) -> list[str]:
+    lines = ["## Training throughput (`bench/train_throughput.py`)", "",
+             f"Exploration with the untrained policy in one type I arch, and the learner's SAC updates on a synthetic "
+             f"replay; each exploration figure is the median of {d.get('rounds', 1)} timings of {d.get('seconds', '?')} s, "
+             f"the backends' order reversed every other round. {_prov(d)}.", ""]
+    for emb in ("lstm", "ff", "none"):
+        r = d.get(emb)
+        if r is None:
+            continue
+        ex = r["explore_steps_per_s_by_backend_workers"]
+        lines += [f"**{r['preset']}** ({'x'.join(map(str, r['hidden']))} MLP, embedding {r['embed_dim']}, batch "
+                  f"{r['batch']} windows of {r['window']} steps):", "",
+                  "| figure | value |", "|---|---|",
+                  f"| learner updates/s, alone | {r['updates_per_s']} |"]
+        for key in sorted(ex, key=lambda k: (int(k.split('-')[1]), k)):
+            backend, w = key.split("-")
+            line = f"| exploration steps/s, {w} worker{'s' if w != '1' else ''}, {backend} backend | {ex[key]:.0f}"
+            other = ex.get(f"process-{w}")
+            if backend == "ray" and other:
+                line += f" ({ex[key] / other:.2f} x process)"
+            lines.append(line + " |")
+        lines.append(f"| {max(1, d['workers'] - 1)} worker beside the learner | {r['concurrent_explore_steps_per_s']:.0f} "
+                     f"steps/s, {r['concurrent_updates_per_s']} updates/s |")
+        one = ex.get("process-1")
+        if one:
+            lines.append(f"| workers one learner feeds at 1 update per 20 steps | {r['updates_per_s']} x 20 / {one:.0f} "
+                         f"= {r['updates_per_s'] * 20 / one:.2f} |")
+        lines.append("")
+    return lines
+
+
 SECTIONS = {"step_timing": step_arch, "step_timing_tube": step_tube, "env_timing": env,
-            "geometry_timing": geometry, "soak": soak}
+            "geometry_timing": geometry, "soak": soak,
+            "train_throughput": throughput}
 
 
 def main():
