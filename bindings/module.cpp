@@ -6,6 +6,7 @@ namespace py = pybind11;
 
 void bind_rod(py::module_& m);
 void bind_vessel(py::module_& m);
+void bind_snapshot(py::module_& m);
 void bind_simulation(py::module_& m);
 void bind_lumen_field(py::module_& m);
 
@@ -13,6 +14,7 @@ PYBIND11_MODULE(_core, m) {
   m.doc() = "endoarch C++ core (SI units: m, kg, s, N, Pa, rad)";
   bind_rod(m);
   bind_vessel(m);
+  bind_snapshot(m);  // before Simulation, whose snapshot() returns one
   bind_simulation(m);
   bind_lumen_field(m);
 }

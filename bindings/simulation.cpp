@@ -97,9 +97,6 @@ void bind_simulation(py::module_& m) {
                     "wall queries and expansions")
       .def_readonly("seconds_total", &StepStats::seconds_total);
 
-  py::class_<SimulationSnapshot>(m, "SimulationSnapshot",
-                                 "Opaque full state of a Simulation (Simulation.snapshot / restore).");
-
   py::class_<Simulation>(m, "Simulation",
                          "Guidewire inserted and rotated at its proximal end in a rigid vessel (SI units).")
       .def(py::init([](const WireSpec& wire, std::shared_ptr<VesselSdf> sdf, bool exact_contact,

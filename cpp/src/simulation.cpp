@@ -79,9 +79,9 @@ void SimulationOptions::validate() const {
 Simulation::Simulation(const WireSpec& wire, std::shared_ptr<const Wall> wall, const Vec3& insertion_point,
                        const Vec3& insertion_direction, const SimulationOptions& options)
     : options_((options.validate(), options)),
-      rod_(build_rod_model(with_element_counts(wire, options), 0)),
       insertion_point_(insertion_point),
-      insertion_direction_(insertion_direction) {
+      insertion_direction_(insertion_direction),
+      rod_(build_rod_model(with_element_counts(wire, options), 0)) {
   if (!insertion_point.allFinite()) throw std::invalid_argument("insertion_point must be finite");
   if (!insertion_direction.allFinite() || insertion_direction.norm() < 1e-12)
     throw std::invalid_argument("insertion_direction must be finite and non-zero");

@@ -361,6 +361,40 @@ class VesselSdf:
         """
         statistics (a lazy field's grow as it is read): lazy, bricks_allocated (holding values), bricks_band (that may hold band points), bricks_total, nodes_exact, memory_bytes, build_seconds (construction), lazy_build_seconds (bricks built on first read)
         """
+class SimulationSnapshot:
+    """
+    The whole state of a Simulation (Simulation.snapshot / restore): the wire's poses and velocities, the contacts' multipliers, anchors and linearisations, the inserted length and rotation. Copies and pickles; a restored copy steps bit for bit as the original, in any Simulation built from the same wire, vessel and options.
+    """
+    @staticmethod
+    def from_state(state: dict) -> SimulationSnapshot:
+        """
+        A snapshot from the dict that state() returns; ValueError naming the first bad entry.
+        """
+    def __copy__(self) -> SimulationSnapshot:
+        ...
+    def __deepcopy__(self, memo: dict) -> SimulationSnapshot:
+        ...
+    def __getstate__(self) -> dict:
+        ...
+    def __setstate__(self, arg0: dict) -> None:
+        ...
+    def state(self) -> dict:
+        """
+        The state as a dict of float64 arrays (the pickled form).
+        """
+    @property
+    def inserted_length(self) -> float:
+        """
+        m
+        """
+    @property
+    def num_nodes(self) -> int:
+        ...
+    @property
+    def rotation(self) -> float:
+        """
+        rad
+        """
 class SimulationError(RuntimeError):
     pass
 class ContactParams:
@@ -640,10 +674,6 @@ class StepStats:
         """
         the insertion force limit stopped the advance
         """
-class SimulationSnapshot:
-    """
-    Opaque full state of a Simulation (Simulation.snapshot / restore).
-    """
 class Simulation:
     """
     Guidewire inserted and rotated at its proximal end in a rigid vessel (SI units).

@@ -97,7 +97,12 @@ struct StepStats {
   double seconds_contact_detection = 0.0;  // SolveReport::seconds_wall
 };
 
-// Everything a Simulation's next step depends on (see Simulation::snapshot).
+// The state of a Simulation: everything its next step depends on besides the model (wire, wall,
+// insertion point and direction, options). The clamp of the proximal nodes and the active part of
+// the wire are functions of the inserted length and rotation, placed again on restore; the solver's
+// buffers, factorisations and backups are scratch space that no result depends on (a restored
+// snapshot steps bit for bit in any Simulation of the same model, whatever it ran before:
+// tests/python/test_sim_snapshot.py). Pickled from Python by bindings/snapshot.cpp.
 struct SimulationSnapshot {
   RodState rod;
   std::vector<ContactState> contacts;
@@ -146,12 +151,17 @@ class Simulation {
                             double w, bool retry, StepStats& stats);
   Pose prescribed_pose(int node) const;
 
+  // Model: fixed at construction.
   SimulationOptions options_;
-  RodSystem rod_;
   Vec3 insertion_point_, insertion_direction_;
   Quat insertion_frame_;
+  // The wire: its model, its state (poses, velocities, contact states) and its solver's scratch.
+  RodSystem rod_;
+  // State (with the rod's; together a SimulationSnapshot).
   double inserted_length_ = 0.0, rotation_ = 0.0;
+  // Derived from the state by place_outside_nodes.
   int base_node_ = -1;  // the clamped node (last one outside), -1 before the first placement
+  // Scratch: backups within one step.
   RodState start_state_, control_backup_;
   std::vector<RodState> substep_backup_;
 };

@@ -107,9 +107,12 @@ class Simulation:
         self._core.reset(_real(inserted_length, "inserted_length") * MM, _real(rotation, "rotation"))
 
     def snapshot(self):
-        """The full state (wire, contact multipliers and anchors, insertion) as an opaque object;
-        :meth:`restore` returns to it exactly, so the steps after it repeat bit for bit (for
-        look-ahead controllers that try commands and go back)."""
+        """The whole state (wire poses and velocities, contact multipliers and anchors,
+        insertion) as an ``_core.SimulationSnapshot``: :meth:`restore` returns to it exactly, so
+        the steps after it repeat bit for bit (for look-ahead controllers that try commands and
+        go back), also in another Simulation built from the same wire, vessel and options. It
+        copies and pickles (to another process, a file); ``snapshot.state()`` is its dict of
+        float64 arrays (SI units)."""
         return self._core.snapshot()
 
     def restore(self, snapshot) -> None:
