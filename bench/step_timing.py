@@ -57,12 +57,13 @@ from pathlib import Path
 import numpy as np
 
 from endoarch.anatomy import AorticArch, Branch
-from endoarch.sim import CONTROL_PERIOD, Simulation, WireSpec
+from endoarch.sim import CONTROL_PERIOD, Simulation, SimulationOptions, WireSpec
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from provenance import write_result  # noqa: E402
 
 TUBE_SPEED = 25.0  # mm/s, the reference's insertion speed
+_DEFAULTS = SimulationOptions()  # the flags default to the simulation's own options
 
 
 def reference_tube() -> AorticArch:
@@ -242,13 +243,15 @@ def main() -> None:
                              "the reference's window)")
     parser.add_argument("--repeats", type=int, default=5,
                         help="tube: timed fresh insertions after the first (default 5)")
-    parser.add_argument("--newton-tolerance", type=float, default=1e-5,
-                        help="Newton step tolerance: positions relative to the wire length, rotations in rad (the Simulation default)")
+    parser.add_argument("--step-tolerance", type=float, default=_DEFAULTS.newton.step_tolerance,
+                        help="Newton step tolerance: positions relative to the wire length, rotations in rad "
+                             "(default: the Simulation's)")
     parser.add_argument("--snap-damping-rate", type=float, default=1e4, help="1/s, 0 = off (Simulation option)")
     parser.add_argument("--max-insertion-force", type=float, default=2.0,
                         help="N (Simulation option, default 2); 0 = kinematic insertion, the environment's default")
-    parser.add_argument("--no-wall-curvature", action="store_true",
-                        help="tangent planes only (the wall expansion without its curvature term)")
+    parser.add_argument("--curvature-range", type=float, default=_DEFAULTS.contact.curvature_range,
+                        help="mm: second-order wall expansion for points closer than this (default: the "
+                             "Simulation's); 0 = tangent planes only")
     parser.add_argument("--field", choices=("lazy", "eager"), default="lazy",
                         help="distance field: bricks built on first read (the default; their builds fall in "
                              "the timed steps of the arch and the tube's first insertion) or all up front")
@@ -264,9 +267,9 @@ def main() -> None:
     arch = reference_tube() if args.scenario == "tube" else AorticArch.generate(args.arch, args.seed)
     t0 = time.perf_counter()
     sim = Simulation(WireSpec.jtip_paper(), arch.lumen_mesh(), arch.insertion_point, arch.insertion_direction,
-                     substeps=args.substeps, step_tolerance=args.newton_tolerance,
+                     substeps=args.substeps, step_tolerance=args.step_tolerance,
                      snap_damping_rate=args.snap_damping_rate, max_insertion_force=args.max_insertion_force,
-                     lazy_field=args.field == "lazy", **({"curvature_range": 0.0} if args.no_wall_curvature else {}))
+                     lazy_field=args.field == "lazy", curvature_range=args.curvature_range)
     setup = time.perf_counter() - t0
     if args.window[1] > sim.total_length:
         parser.error(f"--window TO {args.window[1]} mm is beyond the wire's length {sim.total_length:.1f} mm")
@@ -280,8 +283,8 @@ def main() -> None:
         "substeps": args.substeps,
         "snap_damping_rate": args.snap_damping_rate,
         "max_insertion_force": args.max_insertion_force,
-        "wall_curvature": not args.no_wall_curvature,
-        "newton_tolerance": args.newton_tolerance,
+        "curvature_range_mm": args.curvature_range,
+        "step_tolerance": args.step_tolerance,
         "setup_seconds": round(setup, 2),
         **results,
     }

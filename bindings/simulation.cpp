@@ -9,6 +9,8 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <optional>
+
 namespace py = pybind11;
 using namespace endoarch;
 using endoarch_bindings::vec3_rows;
@@ -99,11 +101,12 @@ void bind_simulation(py::module_& m) {
 
   py::class_<Simulation>(m, "Simulation",
                          "Guidewire inserted and rotated at its proximal end in a rigid vessel (SI units).")
-      .def(py::init([](const WireSpec& wire, std::shared_ptr<VesselSdf> sdf, bool exact_contact,
+      .def(py::init([](const WireSpec& wire, std::optional<std::shared_ptr<VesselSdf>> sdf, bool exact_contact,
                        const std::vector<double>& insertion_point, const std::vector<double>& insertion_direction,
                        const SimulationOptions& options) {
              std::shared_ptr<const Wall> wall;
-             if (sdf) wall = std::make_shared<VesselWall>(std::const_pointer_cast<const VesselSdf>(sdf), exact_contact);
+             if (sdf && *sdf)  // None: free space
+               wall = std::make_shared<VesselWall>(std::const_pointer_cast<const VesselSdf>(*sdf), exact_contact);
              return std::make_unique<Simulation>(wire, wall, vec3(insertion_point, "insertion_point"),
                                                  vec3(insertion_direction, "insertion_direction"), options);
            }),

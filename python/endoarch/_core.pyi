@@ -678,7 +678,7 @@ class Simulation:
     """
     Guidewire inserted and rotated at its proximal end in a rigid vessel (SI units).
     """
-    def __init__(self, wire: WireSpec, distance_field: VesselSdf, exact_contact: bool, insertion_point: collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], insertion_direction: collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], options: SimulationOptions = ...) -> None:
+    def __init__(self, wire: WireSpec, distance_field: VesselSdf | None, exact_contact: bool, insertion_point: collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], insertion_direction: collections.abc.Sequence[typing.SupportsFloat | typing.SupportsIndex], options: SimulationOptions = ...) -> None:
         ...
     def collision_positions(self) -> numpy.typing.NDArray[numpy.float64]:
         """

@@ -985,11 +985,13 @@ def test_simulation_insertion_arguments(box_vessel, which, value):
 def test_simulation_with_a_coarse_field(box):
     # unchecked, a 50 mm grid in the 20 mm box read the insertion point as outside the lumen
     vessel = VesselMesh.from_mm(*box)
-    with pytest.raises(ValueError, match=r"spacing must be <= min\(band, band_outside\) = 0.001 m, got 0.05 m"):
+    with pytest.raises(ValueError, match=r"sdf_spacing 50 mm: spacing_mm must be <= min\(band_mm, band_outside_mm\) = 1 mm"):
         Simulation(WireSpec.jtip_paper(), vessel, [0.0, 0.0, -190.0], [0.0, 0.0, 1.0], sdf_spacing=50.0)
 
 
 def test_field_spacing_is_bounded_by_the_thinner_band(box_vessel):
+    with pytest.raises(ValueError, match=r"spacing_mm must be <= min\(band_mm, band_outside_mm\) = 0.5 mm, got 0.6 mm"):
+        box_vessel.distance_field(spacing_mm=0.6, band_mm=2.0, band_outside_mm=0.5)
     with pytest.raises(ValueError, match=r"spacing must be <= min\(band, band_outside\) = 0.0005 m, got 0.0006 m"):
         _core.VesselSdf(box_vessel.core, spacing=6e-4, band=2e-3, band_outside=5e-4)
     # at the bound the field still resolves its band: 0.6 mm inside the box's +x wall (x = 10 mm)

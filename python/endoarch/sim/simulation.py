@@ -92,7 +92,10 @@ class Simulation:
             field = None
         else:
             self.vessel = vessel_mesh if isinstance(vessel_mesh, VesselMesh) else VesselMesh.from_lumen_mesh(vessel_mesh)
-            field = self.vessel.distance_field(spacing_mm=sdf_spacing, lazy=lazy_field)
+            try:
+                field = self.vessel.distance_field(spacing_mm=sdf_spacing, lazy=lazy_field)
+            except ValueError as e:  # the field's own argument names
+                raise ValueError(f"sdf_spacing {sdf_spacing:g} mm: {e}") from None
         self.wire_spec = wire_spec
         self._core = _core.Simulation(wire_spec, field, bool(exact_contact), list(self.insertion_point * MM),
                                       list(self.insertion_direction), core_options)

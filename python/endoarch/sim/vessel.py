@@ -165,7 +165,7 @@ class VesselMesh:
         """The narrow-band SDF (SI metres), made on first use and kept per option set.
 
         ``spacing_mm``: the grid step, at most ``min(band_mm, band_outside_mm)`` (a coarser grid
-        cannot resolve the band; the core's ValueError says so); ``band_mm``: depth into the
+        cannot resolve the band); ``band_mm``: depth into the
         lumen the field covers; ``band_outside_mm``: distance outside the wall it covers (a wire
         point never gets far out); ``threads``: build threads of an eager build, 0 = all cores;
         ``lazy``: build each brick of the field when a query first reads it (the values are
@@ -175,6 +175,9 @@ class VesselMesh:
         for name, value in (("spacing_mm", spacing_mm), ("band_mm", band_mm), ("band_outside_mm", band_outside_mm)):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value}")
+        if spacing_mm > min(band_mm, band_outside_mm):  # said here in mm; the core says it in m
+            raise ValueError(f"spacing_mm must be <= min(band_mm, band_outside_mm) = "
+                             f"{min(band_mm, band_outside_mm):g} mm, got {spacing_mm:g} mm")
         if not isinstance(lazy, (bool, np.bool_)):
             raise TypeError(f"lazy must be a bool, got {type(lazy).__name__}")
         key = (float(spacing_mm), float(band_mm), float(band_outside_mm), bool(lazy))
