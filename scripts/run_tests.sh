@@ -16,4 +16,7 @@ cmake --build build/ctest --parallel "$(nproc)"
 ctest --test-dir build/ctest --output-on-failure
 
 # pytest from the repository root imports the installed endoarch (python/ is not on sys.path).
-"$python" -m pytest tests/python -q
+# The Ray tests run in a pytest process of their own: they start a local Ray (its own processes
+# and session) in the test process, which the rest of the suite then need not share.
+"$python" -m pytest tests/python -q --ignore=tests/python/test_rl_ray.py
+"$python" -m pytest tests/python/test_rl_ray.py -q

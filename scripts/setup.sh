@@ -9,9 +9,8 @@
 #       - the active one, if any ($VIRTUAL_ENV from a venv, $CONDA_PREFIX from conda);
 #       - otherwise .venv in the project, created with ${PYTHON:-python3} (pyenv, Debian's python3).
 #     There: torch==2.13.0 where torch is missing (an unpinned torch pulls a multi-GB CUDA build),
-#     then `pip install .[test]`, which compiles the C++ core and the pybind11 module. Ray
-#     (backend=ray) is the optional extra `.[ray]`, not installed here: its kill-and-replace test
-#     is not yet reliable on a clean machine, and without Ray its tests skip.
+#     then `pip install .[test,ray]`, which compiles the C++ core and the pybind11 module (the ray
+#     extra: Ray, for backend=ray and its tests; `pip install .` alone leaves it out).
 #   .venv always names the environment installed into (a link to the active one where that was
 #   used), so `.venv/bin/endoarch-train` and scripts/run_tests.sh find it either way.
 #
@@ -102,6 +101,6 @@ if ! "$python" -c "import torch" >/dev/null 2>&1; then
   echo "[setup] pip install torch==2.13.0"
   "$python" -m pip install -q torch==2.13.0
 fi
-echo "[setup] pip install .[test] (compiles the C++ core; a few minutes on 2 cores)"
-"$python" -m pip install -q ".[test]"
+echo "[setup] pip install .[test,ray] (compiles the C++ core; a few minutes on 2 cores)"
+"$python" -m pip install -q ".[test,ray]"
 echo "[setup] done: programs in .venv/bin (endoarch-train, endoarch-eval, ...); 'source .venv/bin/activate' puts them on PATH"

@@ -142,7 +142,7 @@ def test_killed_actor_is_replaced_and_training_goes_on(cluster, tmp_path, monkey
         if "killed" not in seen and 0 in seen.get("before", []):
             seen["killed"] = self.actors[0]
             ray.kill(self.actors[0])
-            deadline = time.monotonic() + 120
+            deadline = time.monotonic() + 300  # the liveness probe asks after 60 s of silence
             while self.replaced == 0 and time.monotonic() < deadline:  # until the death is noticed,
                 eps = eps + real(self, 1.0)                            # before training ends
         return eps
@@ -187,6 +187,40 @@ def test_replacement_actor_explores_with_a_seed_of_its_own(cluster):
         # its first episode is not its predecessor's first one (another seed)
         assert not np.array_equal(after.obs[0], firsts[0].obs[0]) or \
             not np.array_equal(after.actions, firsts[0].actions)
+    finally:
+        src.close()
+
+
+@needs_ray
+def test_a_death_whose_episode_errors_are_lost_is_found_by_the_liveness_probe(cluster):
+    """An actor silent for probe_after seconds is asked whether it lives (a call of its own): a
+    dead one is replaced though the errors of its queued episodes never came back (dropped here),
+    a live one that answers is left alone."""
+    from endoarch.rl.collect import env_spaces
+    from endoarch.rl.sac import SAC
+    cfg = apply_overrides(preset("quick"), TINY)
+    torch.manual_seed(0)
+    weights = SAC(cfg, *env_spaces(cfg.env_kwargs())).actor_weights()
+    src = RaySource(cfg.env_kwargs(), cfg, 9, 2)
+    try:
+        src.broadcast(weights, 1, False)
+        delivered, deadline = set(), time.monotonic() + 300
+        while delivered != {0, 1} and time.monotonic() < deadline:
+            delivered |= {ep.info["worker"] for ep in src.collect(timeout=1.0)}
+        assert delivered == {0, 1}
+        lost = [r for r, (slot, _) in src.pending.items() if slot == 0]
+        for r in lost:  # their errors will not be seen: only the probe can find the death
+            del src.pending[r]
+        old_id = src.actors[0]._actor_id
+        ray.kill(src.actors[0])
+        src.probe_after = 0.5
+        while src.replaced == 0 and time.monotonic() < deadline:
+            src.collect(timeout=0.5)
+        assert src.replaced == 1 and src.incarnation == [1, 0] and src.actors[0]._actor_id != old_id
+        after = None
+        while after is None and time.monotonic() < deadline:
+            after = next((ep for ep in src.collect(timeout=1.0) if ep.info["worker"] == 0), None)
+        assert after is not None and src.replaced == 1  # worker 1, probed all along, lives on
     finally:
         src.close()
 
@@ -309,7 +343,11 @@ def test_cli_eval_over_ray_equals_serial(cluster, tmp_path, capsys):
         assert cli_eval.main(args + (["--workers", "2"] if backend == "ray" else [])) == 0
         outs[backend] = json.loads((out / "results.json").read_text())["results"]
         assert (out / "trajectories.png").exists()
+        rows = _rows(out / "eval_episodes.csv")
+        assert [(r["controller"], r["index"]) for r in rows] == [(c, str(i)) for c in ("sac-lstm", "forward")
+                                                                 for i in range(3)]
     assert json.dumps(outs["serial"], sort_keys=True) == json.dumps(outs["ray"], sort_keys=True)
+    assert (tmp_path / "serial" / "eval_episodes.csv").read_bytes() == (tmp_path / "ray" / "eval_episodes.csv").read_bytes()
     capsys.readouterr()
     assert cli_eval.main([str(run), "--backend", "ray", "--workers", "0"]) == 2
     assert "--workers must be >= 1" in capsys.readouterr().err

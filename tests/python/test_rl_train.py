@@ -237,6 +237,12 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     res = json.loads((run / "results.json").read_text())
     assert set(res["results"]) == {"sac-lstm", "random"} and res["results"]["random"]["episodes"] == 2
     assert (run / "trajectories.png").stat().st_size > 1000
+    rows = _rows(run / "eval_episodes.csv")  # one per episode and controller, beside the run's own episodes.csv
+    assert [(r["controller"], r["index"]) for r in rows] == [("sac-lstm", "0"), ("sac-lstm", "1"), ("random", "0"),
+                                                             ("random", "1")]
+    assert sum(r["success"] == "True" for r in rows if r["controller"] == "random") == \
+        round(res["results"]["random"]["success"] * 2)
+    assert "controller" not in _rows(run / "episodes.csv")[0]  # the training's own log is left as it was
     assert cli_plot.main([str(run), "--out", str(tmp_path / "c.png")]) == 0
     assert (tmp_path / "c.png").stat().st_size > 1000
     assert cli_train.main(["bad_key=1"]) == 2

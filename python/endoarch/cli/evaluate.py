@@ -6,8 +6,8 @@
     endoarch-eval best.pt --backend ray --workers 8 --ray-address auto   # spread over a Ray cluster
 
 Prints a results table (overall and per target branch, like the paper's patient result),
-writes ``results.json`` and ``trajectories.png`` (example tip trajectories in the LAO view,
-like the paper's Fig. 6) into ``--out`` (default: the checkpoint's directory). With ``--backend
+writes ``results.json``, ``eval_episodes.csv`` (one row per episode and controller) and
+``trajectories.png`` (example tip trajectories in the LAO view, like the paper's Fig. 6) into ``--out`` (default: the checkpoint's directory). With ``--backend
 ray`` the episodes are spread over Ray actors (``pip install 'endoarch[ray]'``); every episode is
 deterministic, so the results are those of the serial run.
 """
@@ -15,10 +15,15 @@ deterministic, so the results are those of the serial run.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import sys
 from pathlib import Path
+
+#: the per-episode record fields written to eval_episodes.csv (those of evaluation.eval_episode)
+EPISODE_COLUMNS = ("index", "success", "return", "steps", "target_branch", "geometry_id", "average_translation_speed",
+                   "trajectory_length", "path_ratio", "max_contact_force", "mean_contact_force", "sim_error")
 
 
 def _expert_factory(name: str = "ExpertController"):
@@ -103,7 +108,7 @@ def main(argv=None) -> int:
         controllers["expert"] = _expert_factory()
     if "lookahead" in args.baselines:
         controllers["lookahead"] = _expert_factory("LookaheadExpert")
-    results, examples = {}, None
+    results, examples, rows = {}, None, []
     try:
         for name, factory in controllers.items():
             bar = tqdm(total=n, desc=name, unit="ep")
@@ -113,6 +118,7 @@ def main(argv=None) -> int:
                                         progress=lambda i, k: bar.update(1), backend=backend)
             bar.close()
             results[name] = summary
+            rows += [{"controller": name, **{k: v for k, v in r.items() if k in EPISODE_COLUMNS}} for r in records]
             if examples is None:
                 examples = records
     finally:
@@ -121,8 +127,12 @@ def main(argv=None) -> int:
     print(format_table(results))
     (out / "results.json").write_text(json.dumps({"checkpoint": str(ckpt), "evalset": args.evalset,
                                                   "episodes": n, "results": results}, indent=2))
+    with open(out / "eval_episodes.csv", "w", newline="") as f:  # floats as repr: they read back exactly
+        writer = csv.DictWriter(f, fieldnames=["controller", *EPISODE_COLUMNS])
+        writer.writeheader()
+        writer.writerows(rows)
     png = plot_trajectories(examples, out / "trajectories.png", max_panels=args.trajectories)
-    print(f"[endoarch-eval] wrote {out / 'results.json'} and {png}")
+    print(f"[endoarch-eval] wrote {out / 'results.json'}, {out / 'eval_episodes.csv'} (one row per episode) and {png}")
     return 0
 
 

@@ -49,6 +49,9 @@ INSTALL_HINT = "pip install 'endoarch[ray]'"
 PIPELINE = 2
 #: deaths in a row of actors that had not finished anything before the backend gives up
 MAX_FAILED_STARTS = 3
+#: seconds without an episode from an actor before it is asked whether it lives (a call of its
+#: own): a death is then found even where the errors of its queued episodes do not come back
+PROBE_AFTER = 60.0
 
 
 class RayBackendError(ValueError):
@@ -242,9 +245,13 @@ class RaySource:
         self.delivered = [False] * num_workers  # the slot's current actor finished an episode
         self.failed_starts = 0
         self.lost_episodes = self.replaced = 0
+        self.probe_after = PROBE_AFTER
+        self.probes: dict = {}  # liveness call ref -> (slot, incarnation)
+        self.last_heard = [time.monotonic()] * num_workers  # the slot's last episode or (re)start
         self.actors = [self._start(k) for k in range(num_workers)]
 
     def _start(self, slot: int):
+        self.last_heard[slot] = time.monotonic()
         env_kwargs, settings, noise, cache_size, threads = self.args
         s = worker_seed(self.seed, slot + self.incarnation[slot] * self.num_workers, self.generation)
         return self.actor_class.remote(slot, env_kwargs, settings, s, noise, cache_size, threads)
@@ -280,6 +287,8 @@ class RaySource:
                     "replacement", slot, type(error).__name__, first)
         for ref in [r for r, (s, _) in self.pending.items() if s == slot]:
             del self.pending[ref]  # the dead actor's queued calls never run
+        for ref in [r for r, (s, _) in self.probes.items() if s == slot]:
+            del self.probes[ref]
         _kill(self.ray, self.actors[slot])
         self.incarnation[slot] += 1
         self.delivered[slot] = False
@@ -314,15 +323,44 @@ class RaySource:
                 continue
             self.delivered[slot] = True
             self.failed_starts = 0
+            self.last_heard[slot] = time.monotonic()
             out.append(ep)
             self._submit(slot)
+        self._check_liveness()
         return out
+
+    def _check_liveness(self) -> None:
+        """Asks the actors silent for ``probe_after`` seconds whether they live; replaces those
+        whose answer is that they died. A live actor's answer (its episode is only slow) restarts
+        its clock."""
+        ray, now = self.ray, time.monotonic()
+        asked = {s for s, _ in self.probes.values()}
+        for slot, actor in enumerate(self.actors):
+            if slot not in asked and now - self.last_heard[slot] > self.probe_after:
+                ref = actor.pid.options(concurrency_group="control").remote()
+                self.probes[ref] = (slot, self.incarnation[slot])
+        if not self.probes:
+            return
+        ready, _ = ray.wait(list(self.probes), num_returns=len(self.probes), timeout=0)
+        for ref in ready:
+            if ref not in self.probes:  # dropped with an actor replaced in this loop
+                continue
+            slot, inc = self.probes.pop(ref)
+            try:
+                ray.get(ref)
+            except ray.exceptions.RayError as e:
+                if inc == self.incarnation[slot]:
+                    self._replace(slot, e)
+                continue
+            if inc == self.incarnation[slot]:
+                self.last_heard[slot] = time.monotonic()
 
     def close(self):
         if self.closed:
             return
         self.closed = True
         self.pending.clear()
+        self.probes.clear()
         for actor in self.actors:
             _kill(self.ray, actor)
         self.weights = None
