@@ -206,8 +206,10 @@ def throughput(d: dict) -> list[str]:
             if backend == "ray" and other:
                 line += f" ({ex[key] / other:.2f} x process)"
             lines.append(line + " |")
-        lines.append(f"| {max(1, d['workers'] - 1)} worker beside the learner | {r['concurrent_explore_steps_per_s']:.0f} "
-                     f"steps/s, {r['concurrent_updates_per_s']} updates/s |")
+        for backend, (c_sps, c_ups) in r.get("concurrent_by_backend", {
+                d["backends"][0]: (r["concurrent_explore_steps_per_s"], r["concurrent_updates_per_s"])}).items():
+            lines.append(f"| {max(1, d['workers'] - 1)} worker beside the learner, {backend} backend | {c_sps:.0f} "
+                         f"steps/s, {c_ups} updates/s |")
         one = ex.get("process-1")
         if one:
             lines.append(f"| workers one learner feeds at 1 update per 20 steps | {r['updates_per_s']} x 20 / {one:.0f} "
@@ -216,9 +218,18 @@ def throughput(d: dict) -> list[str]:
     return lines
 
 
+def ray_identity(d: dict) -> list[str]:
+    return ["## Evaluation over Ray against the serial run (`bench/ray_eval_identity.py`)", "",
+            f"{d['episodes']} fixed episodes of `{d['checkpoint']}` with `endoarch-eval`, serially and on a local Ray "
+            f"with {d['ray_workers']} workers: per-episode results (`eval_episodes.csv`) "
+            f"{'identical byte for byte' if d['per_episode_identical'] else 'DIFFERENT'}, summaries "
+            f"{'identical' if d['summary_identical'] else 'DIFFERENT'} (success {d['success']:.0%}); "
+            f"{d['serial_s']} s serially, {d['ray_s']} s on Ray. {_prov(d)}.", ""]
+
+
 SECTIONS = {"step_timing": step_arch, "step_timing_tube": step_tube, "env_timing": env,
             "geometry_timing": geometry, "soak": soak,
-            "train_throughput": throughput}
+            "train_throughput": throughput, "ray_eval_identity": ray_identity}
 
 
 def main():

@@ -127,18 +127,23 @@ def main() -> None:
             for backend in args.backend:
                 explore[f"{backend}-{w}"] = round(statistics.median(rounds[f"{backend}-{w}"]), 1)
         sps = explore[f"{args.backend[0]}-{workers}"]
-        both_sps, both_ups = time_exploration(
-            cfg, sac, max(1, workers - 1), args.seconds, backend=args.backend[0],
-            learner=lambda: sac.update(rep.sample(rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in)))
+        concurrent = {}  # (steps/s, updates/s) of workers - 1 workers beside the learner, per backend
+        for backend in args.backend:
+            concurrent[backend] = [round(x, 1) for x in time_exploration(
+                cfg, sac, max(1, workers - 1), args.seconds, backend=backend,
+                learner=lambda: sac.update(rep.sample(rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in)))]
+        both_sps, both_ups = concurrent[args.backend[0]]
         r = {"preset": f"cpu-{emb}", "updates_per_s": round(ups, 1), "explore_steps_per_s": sps,
              "explore_steps_per_s_by_backend_workers": explore,
              "explore_steps_per_s_rounds": rounds,
-             "concurrent_explore_steps_per_s": round(both_sps, 1), "concurrent_updates_per_s": round(both_ups, 1),
+             "concurrent_explore_steps_per_s": both_sps, "concurrent_updates_per_s": both_ups,
+             "concurrent_by_backend": concurrent,
              "batch": cfg.batch_size, "window": cfg.window, "burn_in": cfg.burn_in,
              "embed_dim": cfg.embed_dim, "hidden": cfg.hidden}
         results[emb] = r
         print(f"cpu-{emb:<5} learner alone {ups:6.1f} updates/s | {workers} workers {sps:6.0f} steps/s | "
-              f"{max(1, workers - 1)} worker + learner: {both_sps:6.0f} steps/s, {both_ups:5.1f} updates/s",
+              f"{max(1, workers - 1)} worker + learner: " +
+              ", ".join(f"{b} {c[0]:6.0f} steps/s {c[1]:5.1f} updates/s" for b, c in concurrent.items()),
               flush=True)
         for w in args.workers:
             if {"process", "ray"} <= set(args.backend):

@@ -91,6 +91,7 @@ def cluster():
         ray.shutdown()
         return
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no network beyond this machine
+    os.environ.setdefault("RAY_worker_niceness", "0")  # actors beside the learner, as endoarch's own local Ray
     for attempt in range(3):  # Ray's start-up has fixed timeouts that a loaded machine can miss
         try:
             # address="local": a new Ray of its own even where one runs on this machine
@@ -159,15 +160,20 @@ def test_killed_actor_is_replaced_and_training_goes_on(cluster, tmp_path, monkey
     assert sum(int(r["steps"]) for r in rows) == s["env_steps"] and src.closed
 
 
-@needs_ray
-def test_replacement_actor_explores_with_a_seed_of_its_own(cluster):
-    """After a kill the replacement delivers episodes as worker 0, seeded as a worker of its own
-    (not a repeat of its predecessor's episodes); one episode is lost."""
+def _tiny_weights():
+    """The tiny run's config and the actor weights of a SAC made with torch seed 0."""
     from endoarch.rl.collect import env_spaces
     from endoarch.rl.sac import SAC
     cfg = apply_overrides(preset("quick"), TINY)
     torch.manual_seed(0)
-    weights = SAC(cfg, *env_spaces(cfg.env_kwargs())).actor_weights()
+    return cfg, SAC(cfg, *env_spaces(cfg.env_kwargs())).actor_weights()
+
+
+@needs_ray
+def test_replacement_actor_explores_with_a_seed_of_its_own(cluster):
+    """After a kill the replacement delivers episodes as worker 0, seeded as a worker of its own
+    (not a repeat of its predecessor's episodes); one episode is lost."""
+    cfg, weights = _tiny_weights()
     src = RaySource(cfg.env_kwargs(), cfg, 5, 2)
     try:
         src.broadcast(weights, 1, False)
@@ -196,11 +202,7 @@ def test_a_death_whose_episode_errors_are_lost_is_found_by_the_liveness_probe(cl
     """An actor silent for probe_after seconds is asked whether it lives (a call of its own): a
     dead one is replaced though the errors of its queued episodes never came back (dropped here),
     a live one that answers is left alone."""
-    from endoarch.rl.collect import env_spaces
-    from endoarch.rl.sac import SAC
-    cfg = apply_overrides(preset("quick"), TINY)
-    torch.manual_seed(0)
-    weights = SAC(cfg, *env_spaces(cfg.env_kwargs())).actor_weights()
+    cfg, weights = _tiny_weights()
     src = RaySource(cfg.env_kwargs(), cfg, 9, 2)
     try:
         src.broadcast(weights, 1, False)
@@ -228,11 +230,8 @@ def test_a_death_whose_episode_errors_are_lost_is_found_by_the_liveness_probe(cl
 @needs_ray
 def test_source_seeds_workers_like_worker_processes(cluster):
     """Worker k's first episode is ProcessSource's worker k's first episode (same seed)."""
-    from endoarch.rl.collect import ProcessSource, env_spaces
-    from endoarch.rl.sac import SAC
-    cfg = apply_overrides(preset("quick"), TINY)
-    torch.manual_seed(0)
-    weights = SAC(cfg, *env_spaces(cfg.env_kwargs())).actor_weights()
+    from endoarch.rl.collect import ProcessSource
+    cfg, weights = _tiny_weights()
     firsts = {}
     for name, make in (("ray", lambda: RaySource(cfg.env_kwargs(), cfg, 5, 2)),
                        ("process", lambda: ProcessSource(cfg.env_kwargs(), cfg, 5, 2))):

@@ -132,6 +132,9 @@ class _Session:
         # Ray gives its raylet a fixed 30 s to register; on a machine loaded by other work that
         # can pass, and a second try usually succeeds.
         os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no reports to Ray's servers unasked
+        # Ray starts its workers at niceness 15: beside the learner (niceness 0) the actors then
+        # get almost no CPU. Worker processes of the process backend run at the learner's.
+        os.environ.setdefault("RAY_worker_niceness", "0")
         for attempt in range(1, attempts + 1):
             try:  # address="local": a new Ray on this machine even where RAY_ADDRESS is set
                 ray.init(address="local", num_cpus=num_cpus, include_dashboard=False,
