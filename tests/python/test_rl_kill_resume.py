@@ -30,6 +30,7 @@ from endoarch.cli import train as cli_train
 from endoarch.rl import TrainConfig, apply_overrides, load_policy, preset, train
 from endoarch.rl.train import CheckpointError, Trainer, _atomic_write
 
+from processes import alive as _alive, cmdline as _cmdline, descendants as _descendants, stat as _stat
 from tiny_runs import TINY
 
 
@@ -60,40 +61,6 @@ def _check_run_consistent(run):
         assert policy.act(np.zeros(16, np.float32)).shape == (2,)
     assert not list(run.glob("*.tmp"))
     return s, ck, rows, evals
-
-
-# ---------------------------------------------------------------------- processes via /proc
-def _stat(pid):
-    try:
-        text = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    f = text[text.rindex(")") + 2:].split()  # after "pid (comm) ": state ppid pgrp ... starttime
-    return {"state": f[0], "ppid": int(f[1]), "pgrp": int(f[2]), "start": int(f[19])}
-
-
-def _descendants(root):
-    stats = {int(d): _stat(d) for d in os.listdir("/proc") if d.isdigit()}
-    out, todo = {}, [root]
-    while todo:
-        parent = todo.pop()
-        for pid, st in stats.items():
-            if st is not None and st["ppid"] == parent and pid not in out:
-                out[pid] = st
-                todo.append(pid)
-    return out
-
-
-def _alive(pid, start):
-    st = _stat(pid)  # a zombie is dead; another start time is a reused pid
-    return st is not None and st["start"] == start and st["state"] not in "ZX"
-
-
-def _cmdline(pid):
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-    except OSError:
-        return ""
 
 
 def _stop_group(pid):

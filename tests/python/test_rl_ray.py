@@ -5,9 +5,12 @@ the errors for a missing Ray and a bad address."""
 import json
 import logging
 import os
+import signal
 import socket
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +26,7 @@ except ImportError:
 
 needs_ray = pytest.mark.skipif(ray is None, reason="Ray is not installed (pip install 'endoarch[ray]')")
 
+from processes import alive, cmdline, descendants
 from tiny_runs import TINY
 from tiny_runs import csv_rows as _rows
 from tiny_runs import tiny_config as _tiny
@@ -73,6 +77,52 @@ def test_unreachable_address_is_a_clear_error(scheme):
     assert repr(address) in str(e.value)
     assert time.monotonic() - t0 < 30  # said at once, not after Ray's own minutes of retries
     assert not ray.is_initialized()
+
+
+@needs_ray
+def test_the_learners_death_ends_its_local_ray_and_actors(tmp_path):
+    """A training run with backend=ray and its own local Ray, SIGKILLed in the learner alone (as
+    the out-of-memory killer would): its exploration actors and the Ray it started go with it."""
+    import endoarch
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(Path(endoarch.__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])}
+    env.pop("RAY_ADDRESS", None)
+    cmd = [sys.executable, "-m", "endoarch.cli.train", "--no-progress", *TINY, f"runs_dir='{tmp_path}'",
+           "name='ray-killed'", "backend=ray", "num_workers=2", "total_steps=1000000", "eval_every=1000000"]
+    log_path = tmp_path / "learner.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while True:  # until both actors have delivered episodes
+            assert proc.poll() is None, f"training ended early:\n{log_path.read_text()[-3000:]}"
+            assert time.monotonic() < deadline, f"no episodes from two actors:\n{log_path.read_text()[-3000:]}"
+            rows = (tmp_path / "ray-killed" / "episodes.csv")
+            if rows.exists() and {r["worker"] for r in _rows(rows)} == {"0", "1"}:
+                break
+            time.sleep(0.5)
+        ray_procs = descendants(proc.pid)
+        actors = [pid for pid in ray_procs if cmdline(pid).startswith("ray::_Explorer")]
+        assert len(actors) == 2, [cmdline(p) for p in ray_procs]
+        os.kill(proc.pid, signal.SIGKILL)
+        assert proc.wait(timeout=10) == -signal.SIGKILL
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+    def survivors(pids, seconds):
+        deadline = time.monotonic() + seconds
+        while True:
+            left = [pid for pid in pids if alive(pid, ray_procs[pid]["start"])]
+            if not left or time.monotonic() > deadline:
+                return left
+            time.sleep(1.0)
+
+    assert not survivors(actors, 60), "exploration actors outlived the learner by a minute"
+    # Ray's agents notice their raylet's end by polling (within about two minutes)
+    left = survivors(list(ray_procs), 180)
+    assert not left, f"processes of the run's Ray outlived the learner: {[cmdline(p) for p in left]}"
 
 
 # ---------------------------------------------------------------------- on a local cluster
