@@ -1,8 +1,33 @@
-"""Processes seen through /proc, for the tests that kill training runs: a process's state,
-parent and start time, its descendants, whether it still lives, its command line."""
+"""Processes for the tests that kill training runs: a training run in a process (group) of its
+own, and what /proc tells of processes: state, parent and start time, descendants, whether one
+still lives, its command line."""
 
+import contextlib
 import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
+
+import endoarch
+
+
+@contextlib.contextmanager
+def training_process(args, log_path):
+    """``endoarch.cli.train *args`` in a new session (its process group is its pid), output to
+    ``log_path``, with this checkout's endoarch; the group is SIGKILLed on leaving if it lives."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(Path(endoarch.__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])}
+    env.pop("RAY_ADDRESS", None)
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "endoarch.cli.train", *args], stdout=log,
+                                stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
 
 
 def stat(pid):

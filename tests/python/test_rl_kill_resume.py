@@ -15,8 +15,6 @@ import json
 import os
 import shutil
 import signal
-import subprocess
-import sys
 import time
 import traceback
 from pathlib import Path
@@ -25,12 +23,15 @@ import numpy as np
 import pytest
 import torch
 
-import endoarch
 from endoarch.cli import train as cli_train
 from endoarch.rl import TrainConfig, apply_overrides, load_policy, preset, train
 from endoarch.rl.train import CheckpointError, Trainer, _atomic_write
 
-from processes import alive as _alive, cmdline as _cmdline, descendants as _descendants, stat as _stat
+from processes import alive as _alive
+from processes import cmdline as _cmdline
+from processes import descendants as _descendants
+from processes import stat as _stat
+from processes import training_process
 from tiny_runs import TINY
 
 
@@ -76,17 +77,12 @@ def _stop_group(pid):
 
 def test_sigkill_mid_run_then_resume(tmp_path, monkeypatch):
     run = tmp_path / "killed"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(Path(endoarch.__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])}
     # Never ends by itself; a checkpoint every 2-3 episodes; no evaluations (seconds each on a
     # busy machine: eval.csv after a kill is tested in test_kill_during_checkpoint_write_...).
-    cmd = [sys.executable, "-m", "endoarch.cli.train", "--no-progress", *TINY, f"runs_dir='{tmp_path}'",
-           "name='killed'", "num_workers=1", "total_steps=1000000", "checkpoint_every=50",
-           "eval_every=1000000"]
+    args = ["--no-progress", *TINY, f"runs_dir='{tmp_path}'", "name='killed'", "num_workers=1",
+            "total_steps=1000000", "checkpoint_every=50", "eval_every=1000000"]
     log_path = tmp_path / "learner.log"
-    with open(log_path, "w") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-    try:
+    with training_process(args, log_path) as proc:
         # Freeze the whole group at moments after a checkpoint, until one shows episodes logged
         # after it (the work the kill will lose); kill it right there, frozen.
         deadline = time.monotonic() + 60
@@ -107,10 +103,6 @@ def test_sigkill_mid_run_then_resume(tmp_path, monkeypatch):
         assert all(st["pgrp"] == proc.pid for st in kids.values())
         os.killpg(proc.pid, signal.SIGKILL)
         assert proc.wait(timeout=10) == -signal.SIGKILL
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
     for _ in range(100):
         survivors = [pid for pid, st in kids.items() if _alive(pid, st["start"])]
         if not survivors:

@@ -7,10 +7,8 @@ import logging
 import os
 import signal
 import socket
-import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +24,7 @@ except ImportError:
 
 needs_ray = pytest.mark.skipif(ray is None, reason="Ray is not installed (pip install 'endoarch[ray]')")
 
-from processes import alive, cmdline, descendants
+from processes import alive, cmdline, descendants, training_process
 from tiny_runs import TINY
 from tiny_runs import csv_rows as _rows
 from tiny_runs import tiny_config as _tiny
@@ -83,16 +81,10 @@ def test_unreachable_address_is_a_clear_error(scheme):
 def test_the_learners_death_ends_its_local_ray_and_actors(tmp_path):
     """A training run with backend=ray and its own local Ray, SIGKILLed in the learner alone (as
     the out-of-memory killer would): its exploration actors and the Ray it started go with it."""
-    import endoarch
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(Path(endoarch.__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])}
-    env.pop("RAY_ADDRESS", None)
-    cmd = [sys.executable, "-m", "endoarch.cli.train", "--no-progress", *TINY, f"runs_dir='{tmp_path}'",
-           "name='ray-killed'", "backend=ray", "num_workers=2", "total_steps=1000000", "eval_every=1000000"]
+    args = ["--no-progress", *TINY, f"runs_dir='{tmp_path}'", "name='ray-killed'", "backend=ray", "num_workers=2",
+            "total_steps=1000000", "eval_every=1000000"]
     log_path = tmp_path / "learner.log"
-    with open(log_path, "w") as log:
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-    try:
+    with training_process(args, log_path) as proc:
         deadline = time.monotonic() + 240
         while True:  # until both actors have delivered episodes
             assert proc.poll() is None, f"training ended early:\n{log_path.read_text()[-3000:]}"
@@ -104,12 +96,8 @@ def test_the_learners_death_ends_its_local_ray_and_actors(tmp_path):
         ray_procs = descendants(proc.pid)
         actors = [pid for pid in ray_procs if cmdline(pid).startswith("ray::_Explorer")]
         assert len(actors) == 2, [cmdline(p) for p in ray_procs]
-        os.kill(proc.pid, signal.SIGKILL)
+        os.kill(proc.pid, signal.SIGKILL)  # the learner alone
         assert proc.wait(timeout=10) == -signal.SIGKILL
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
 
     def survivors(pids, seconds):
         deadline = time.monotonic() + seconds
