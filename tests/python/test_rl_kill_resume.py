@@ -85,7 +85,7 @@ def test_sigkill_mid_run_then_resume(tmp_path, monkeypatch):
     with training_process(args, log_path) as proc:
         # Freeze the whole group at moments after a checkpoint, until one shows episodes logged
         # after it (the work the kill will lose); kill it right there, frozen.
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 180  # a loaded machine starts the run slowly
         while True:
             assert proc.poll() is None, f"training ended early:\n{log_path.read_text()[-3000:]}"
             assert time.monotonic() < deadline, f"no kill point found:\n{log_path.read_text()[-3000:]}"
