@@ -229,7 +229,8 @@ def ray_identity(d: dict) -> list[str]:
 
 SECTIONS = {"step_timing": step_arch, "step_timing_tube": step_tube, "env_timing": env,
             "geometry_timing": geometry, "soak": soak,
-            "train_throughput": throughput, "ray_eval_identity": ray_identity}
+            "train_throughput": throughput, "train_throughput_2workers": throughput,
+            "ray_eval_identity": ray_identity}
 
 
 def main():
