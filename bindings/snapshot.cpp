@@ -113,14 +113,23 @@ DoubleArray table(const py::dict& d, const char* key, py::ssize_t rows, py::ssiz
   return a;
 }
 
+template <class T>
+T number(const py::dict& d, const char* key) {
+  try {
+    return py::cast<T>(item(d, key));
+  } catch (const py::cast_error&) {
+    throw py::type_error(std::string("snapshot state '") + key + "' must be a number");
+  }
+}
+
 double scalar(const py::dict& d, const char* key) {
-  const double x = py::cast<double>(item(d, key));
+  const double x = number<double>(d, key);
   if (!std::isfinite(x)) throw py::value_error(std::string("snapshot state '") + key + "' must be finite");
   return x;
 }
 
 SimulationSnapshot from_state(const py::dict& d) {
-  const int format = py::cast<int>(item(d, "format"));
+  const int format = number<int>(d, "format");
   if (format != kFormat)
     throw py::value_error("snapshot state of format " + std::to_string(format) + ", this build reads format " +
                           std::to_string(kFormat));

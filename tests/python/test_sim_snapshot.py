@@ -138,6 +138,9 @@ def test_a_bad_snapshot_state_is_refused_naming_the_entry(pushed):
     for state, match in cases:
         with pytest.raises(ValueError, match=match):
             _core.SimulationSnapshot.from_state(state)
+    for key in ("rod_time", "format"):
+        with pytest.raises(TypeError, match=f"'{key}' must be a number"):
+            _core.SimulationSnapshot.from_state(changed(**{key: "x"}))
     with pytest.raises(TypeError, match="real numbers"):
         _core.SimulationSnapshot.from_state(changed(rod_time=0.0, rod_position=good["rod_position"].astype(complex)))
     restored = _core.SimulationSnapshot.from_state(good)
