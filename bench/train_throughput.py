@@ -23,10 +23,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
-
 import statistics
 import sys
+import time
 from pathlib import Path
 
 import numpy as np

@@ -7,9 +7,10 @@
 
 Prints a results table (overall and per target branch, like the paper's patient result),
 writes ``results.json``, ``eval_episodes.csv`` (one row per episode and controller) and
-``trajectories.png`` (example tip trajectories in the LAO view, like the paper's Fig. 6) into ``--out`` (default: the checkpoint's directory). With ``--backend
-ray`` the episodes are spread over Ray actors (``pip install 'endoarch[ray]'``); every episode is
-deterministic, so the results are those of the serial run.
+``trajectories.png`` (example tip trajectories in the LAO view, like the paper's Fig. 6) into
+``--out`` (default: the checkpoint's directory). With ``--backend ray`` the episodes are spread
+over Ray actors (``pip install 'endoarch[ray]'``); every episode is deterministic, so the
+results are those of the serial run.
 """
 
 from __future__ import annotations
