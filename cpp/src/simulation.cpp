@@ -152,7 +152,9 @@ void Simulation::reset(double inserted_length, double rotation) {
   inserted_length_ = inserted_length;
   rotation_ = rotation;
   // Deployed part in its rest shape relative to the base: place every node from the rest shape
-  // transformed so that the base node's rest frame sits at its prescribed pose.
+  // transformed so that the base node's rest frame sits at its prescribed pose. The old base
+  // is released first: a node left clamped would pin the wire where it once entered.
+  if (base_node_ >= 0) rod_.unclamp(base_node_);
   base_node_ = -1;
   place_outside_nodes(0.0);
   const RodModel& m = rod_.model();

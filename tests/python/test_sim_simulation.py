@@ -100,6 +100,21 @@ def test_same_inputs_give_bitwise_the_same_outputs(arch_vessel):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
+
+@pytest.mark.parametrize("first_episode_steps", [2, 5])
+def test_an_episode_after_reset_steps_as_in_a_new_simulation(arch_vessel, first_episode_steps):
+    # The first episode ends at a depth that the second one's insertion passes between two
+    # substeps: its base node, left clamped by reset(), pinned the wire there (soak failures).
+    used = make_sim(arch_vessel)
+    for _ in range(first_episode_steps):
+        used.step(33.0, 1.0)
+    used.reset()
+    fresh = make_sim(arch_vessel)
+    for k in range(20):
+        used.step(40.0, 0.5)
+        fresh.step(40.0, 0.5)
+        np.testing.assert_array_equal(used.wire_positions(), fresh.wire_positions(), err_msg=f"step {k}")
+
 def test_snapshot_and_restore_repeat_the_steps_bit_for_bit(arch_vessel):
     sim = make_sim(arch_vessel)
     for _ in range(25):
