@@ -49,6 +49,19 @@ def rss_mb() -> float:
         return int(f.read().split()[1]) * 4096 / 2**20
 
 
+def command(rng: np.random.Generator, forward: bool) -> tuple[float, float]:
+    """One control step's (translation mm/s, rotation rad/s): uniform in [-1, 1] of the limits,
+    or forward-biased (translation in [-0.2, 1])."""
+    v = 40.0 * (rng.uniform(-0.2, 1.0) if forward else rng.uniform(-1.0, 1.0))
+    w = 3.14 * rng.uniform(-1.0, 1.0)
+    return v, w
+
+
+def arch_generator(seed: int, index: int) -> np.random.Generator:
+    """The generator of arch ``index``: its geometry parameters, then its commands."""
+    return np.random.default_rng([seed, index])
+
+
 def soak_arch(task):
     """One arch: its episodes; returns per-step times and iterations and the arch's figures."""
     index, seed, steps, episode_steps = task
@@ -59,7 +72,7 @@ def soak_arch(task):
     out = {"index": index, "pid": os.getpid(), "step_s": [], "build_s": [], "iterations": [], "hard": [],
            "sim_error_cases": [], "episodes": 0, "sim_errors": 0, "errors": [],
            "worst_gap_mm": 0.0, "worst_exact_gap_mm": 0.0, "geometry_s": 0.0, "arch": ""}
-    rng = np.random.default_rng([seed, index])
+    rng = arch_generator(seed, index)
     try:
         t0 = time.perf_counter()
         arch = GeometryDistribution.paper().sample(rng)
@@ -81,8 +94,7 @@ def soak_arch(task):
         sim.reset()
         run = 0  # consecutive steps of this episode at >= HARD_ITERATIONS
         for k in range(min(episode_steps, steps - done)):
-            v = 40.0 * (rng.uniform(-0.2, 1.0) if forward else rng.uniform(-1.0, 1.0))
-            w = 3.14 * rng.uniform(-1.0, 1.0)
+            v, w = command(rng, forward)
             built = field.stats["lazy_build_seconds"]
             t = time.perf_counter()
             try:

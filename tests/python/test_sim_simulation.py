@@ -328,3 +328,39 @@ def test_step_returns_every_step_stats_field(arch_vessel):
     fields = [name for name, attr in vars(_core.StepStats).items() if isinstance(attr, property)]
     assert sorted(st) == sorted(fields) and len(fields) == 15
     assert st["newton_iterations"] > 0 and st["seconds_total"] > 0
+
+
+def _soak_cases():
+    import json
+    from pathlib import Path
+    data = np.load(Path(__file__).parent / "data" / "soak_cases.npz")
+    for case in json.loads(str(data["meta"])):
+        prefix = case["name"] + "."
+        state = {k[len(prefix):]: data[k] for k in data.files if k.startswith(prefix)}
+        yield case, state
+
+
+@pytest.mark.parametrize("case,state", list(_soak_cases()), ids=lambda c: f"arch{c['arch_index']}" if "arch_index" in c else "")
+def test_the_soaks_hard_steps_get_through(case, state, tmp_path_factory):
+    """Steps of a wire pushed hard into a branch on which the first soak's solver failed even at
+    1/16 of a substep with every fallback (tests/python/record_soak_cases.py recorded them): the
+    six bisection levels get them through."""
+    arch = AorticArch.generate(**case["params"])
+    assert arch.geometry_id == case["geometry_id"]
+    vessel = VesselMesh.from_lumen_mesh(arch.lumen_mesh(cache_dir=tmp_path_factory.mktemp("soak")))
+    snap = _core.SimulationSnapshot.from_state(state)
+    v, w = case["command"]
+
+    def sim(**options):
+        s = Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction,
+                       max_insertion_force=0.0, **options)
+        s.restore(snap)
+        return s
+
+    with pytest.raises(SimulationError, match="failed"):
+        sim(max_bisections=4).step(v, w)  # still a hard step (else re-record the cases)
+    s = sim()
+    stats = s.step(v, w)
+    assert stats["bisections"] > 0
+    assert np.isfinite(s.wire_positions()).all()
+    s.step(v, w)  # and the wire goes on from there
