@@ -78,7 +78,7 @@ def test_scale_grids_match_the_papers_examples(tmp_path):
     for name, intervals in (("scale-interpolation", interpolation_intervals),
                             ("scale-extrapolation", extrapolation_intervals)):
         exp = Experiment(name, results_dir=tmp_path)
-        assert [c.value for c in exp.cells if c.embedder == "ff"] == list(range(10, 101, 10))
+        assert [c.value for c in exp.cells if c.embedder == "ff"] == [10, 30, 50, 70, 90, 100]
         assert [c.name for c in exp.cells if c.baseline] == ["lstm-p100", "ff-p100"]
         cfg = exp.config(exp.cell("lstm", 30))
         assert cfg.seeds == [13] and cfg.width_scale == cfg.height_scale == intervals(30)

@@ -30,12 +30,15 @@ one (it resumes from its last checkpoint, or starts over if it had none), *todo*
 Recipe and budget: the quick preset (``rl/config.py``: small networks, rewards x20, window
 sampling, 150-step training and evaluation episodes, targets in the lsa or the lcca: with all
 five branches 15 minutes do not get beyond pushing straight ahead) with ``total_steps`` = the
-cell budget (default 150k steps, about 8 minutes of training at the quick run's 320 steps/s),
-``max_minutes`` a cap against a stalled cell (default 20), one evaluation halfway and one at
+cell budget, ``max_minutes`` a cap against a stalled cell, one evaluation halfway and one at
 the end, and each training arch kept for 4 episodes (``geometry_change_interval``, from the
 full-variation recipe: a new arch costs about 0.7 s before its first step, which would dominate
-cells with many seeds). The table reports the final evaluation (not the best one, which is
-selected on the same eval set).
+cells with many seeds). The budget is 500k exploration steps (about 26 minutes of training at
+the quick run's 320 steps/s, 30-35 with the two evaluations; capped at 45 minutes): the quick
+run's curve (``results/quick/eval.csv``) was at 20-35% on held-out arches after 150k steps and
+50% after 233k, still climbing, and the three default grids' 40 cells (16 seed-count, 12 per
+scale experiment) take about 21 hours at this size, within a budget of 24. The table reports the final evaluation (not the best one,
+which is selected on the same eval set).
 """
 
 from __future__ import annotations
@@ -58,8 +61,8 @@ from .evaluation import wilson_interval
 FULL_RANGE = (0.7, 1.3)
 TRAIN_SEED_RANGE = [0, 2**30]
 HELD_OUT_SEED_RANGE = [2**30, 2**31]
-DEFAULT_STEPS = 150_000
-DEFAULT_MAX_MINUTES = 20.0
+DEFAULT_STEPS = 500_000
+DEFAULT_MAX_MINUTES = 45.0
 EMBEDDERS = ("lstm", "ff", "none")
 SMALL_FILES = ("config.json", "eval.csv", "summary.json", "curves.png")
 BEST_MAX_BYTES = 10 * 2**20
@@ -164,6 +167,9 @@ def _scale_set(intervals: Callable[[int], list]) -> Callable[[int | None], tuple
     return make
 
 
+# Every other of the paper's 10% steps, with its end points: 10% (where the paper gives both
+# embedders' figures), 70% and 90% (where it finds each reaching its top) and the full range.
+_SCALE_VALUES = (10, 30, 50, 70, 90, 100)
 _TYPE_I = {"arch_types": ["I"], "diameter_scale": 1.0, "target_branches": ["lsa", "lcca"]}
 _SEED_PROTOCOL = Protocol(
     name="typeI-scale1-heldout",
@@ -193,7 +199,7 @@ SPECS: dict[str, _Spec] = {
               "eval_seed_range": list(HELD_OUT_SEED_RANGE)}),
     "scale-interpolation": _Spec(
         name="scale-interpolation", title="Scale interpolation (type I, seed 13, both ends of 0.7-1.3)",
-        protocol=_SCALE_PROTOCOL, default_values=tuple(range(10, 101, 10)), value_name="range percentage",
+        protocol=_SCALE_PROTOCOL, default_values=_SCALE_VALUES, value_name="range percentage",
         check_value=_check_percent, training_set=_scale_set(interpolation_intervals),
         has_random_baseline=False, x_label="training scale range [% of 0.7-1.3], at both ends", log_x=False,
         paper={"lstm": [(10, 76.2, "10% range"), (70, 100.0, "reaches 100% with 70%")],
@@ -201,7 +207,7 @@ SPECS: dict[str, _Spec] = {
         base={**_TYPE_I, "seeds": [13], "seed_range": None, "eval_seed_range": None}),
     "scale-extrapolation": _Spec(
         name="scale-extrapolation", title="Scale extrapolation (type I, seed 13, the middle of 0.7-1.3)",
-        protocol=_SCALE_PROTOCOL, default_values=tuple(range(10, 101, 10)), value_name="range percentage",
+        protocol=_SCALE_PROTOCOL, default_values=_SCALE_VALUES, value_name="range percentage",
         check_value=_check_percent, training_set=_scale_set(extrapolation_intervals),
         has_random_baseline=False, x_label="training scale range [% of 0.7-1.3], in the middle", log_x=False,
         paper={"lstm": [(10, 42.3, "10% range"), (90, 100.0, "reaches 100% with 90%")],
