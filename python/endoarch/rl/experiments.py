@@ -33,11 +33,15 @@ five branches 15 minutes do not get beyond pushing straight ahead) with ``total_
 cell budget, ``max_minutes`` a cap against a stalled cell, one evaluation halfway and one at
 the end, and each training arch kept for 4 episodes (``geometry_change_interval``, from the
 full-variation recipe: a new arch costs about 0.7 s before its first step, which would dominate
-cells with many seeds). The budget is 500k exploration steps (about 26 minutes of training at
-the quick run's 320 steps/s, 30-35 with the two evaluations; capped at 45 minutes): the quick
-run's curve (``results/quick/eval.csv``) was at 20-35% on held-out arches after 150k steps and
-50% after 233k, still climbing, and the three default grids' 40 cells (16 seed-count, 12 per
-scale experiment) take about 21 hours at this size, within a budget of 24. The table reports the final evaluation (not the best one,
+cells with many seeds). The budget is 300k exploration steps, capped at 60 minutes (a cap that
+should never bind: every cell gets the same steps). The quick run's curve
+(``results/quick/eval.csv``) was at 20-35% on held-out arches after 150k steps and 50% after
+233k, still climbing. Exploration runs at about 330 steps/s where the arches repeat (few seeds)
+but at about 170 where every fourth episode brings a new one (many or random seeds, any scale
+range): meshing, the simulation and its first distance-field bricks cost about 2 s per arch,
+as much as its four episodes. So a cell takes 20-40 minutes with its two evaluations, and the
+three default grids' 40 cells (16 seed-count, 12 per scale experiment) about 22 hours, within
+the 24 that the issue allows; 500k steps would take about 34. The table reports the final evaluation (not the best one,
 which is selected on the same eval set).
 """
 
@@ -61,8 +65,8 @@ from .evaluation import wilson_interval
 FULL_RANGE = (0.7, 1.3)
 TRAIN_SEED_RANGE = [0, 2**30]
 HELD_OUT_SEED_RANGE = [2**30, 2**31]
-DEFAULT_STEPS = 500_000
-DEFAULT_MAX_MINUTES = 45.0
+DEFAULT_STEPS = 300_000
+DEFAULT_MAX_MINUTES = 60.0
 EMBEDDERS = ("lstm", "ff", "none")
 SMALL_FILES = ("config.json", "eval.csv", "summary.json", "curves.png")
 BEST_MAX_BYTES = 10 * 2**20
