@@ -126,6 +126,35 @@ def test_worker_process_run(tmp_path):
     assert int(rows[-1]["version"]) >= 1
 
 
+def _largest_update_lag(tmp_path, name, *extra):
+    """A worker-process run whose learner is slowed to about 40 updates/s, one update due per
+    step: the most updates it was behind its schedule at any collected episode."""
+    rows = _rows(tmp_path / name / "episodes.csv")
+    return max(int(r["env_steps"]) - 40 + 1 - int(r["updates"]) for r in rows if int(r["env_steps"]) >= 40)
+
+
+def test_max_update_lag_makes_exploration_wait_for_the_learner(tmp_path, monkeypatch):
+    import time
+    from endoarch.rl.sac import SAC
+    update = SAC.update
+
+    def slow_update(self, batch):
+        time.sleep(0.025)
+        return update(self, batch)
+
+    monkeypatch.setattr(SAC, "update", slow_update)
+    common = ["num_workers=1", "steps_per_update=1", "total_steps=400", "eval_every=1000"]
+    train(_tiny(tmp_path, "name='free'", *common), progress=False)
+    train(_tiny(tmp_path, "name='held'", "max_update_lag=5", *common), progress=False)
+    # Free, the worker outran the learner by hundreds of updates (375 measured); held, by the lag
+    # plus what the bounded queue holds (two 20-step episodes), the one being put, and at most
+    # one more finished while the queue is drained (60 measured).
+    assert _largest_update_lag(tmp_path, "free") > 150
+    assert _largest_update_lag(tmp_path, "held") <= 5 + 4 * 20
+    with pytest.raises(ValueError, match="max_update_lag"):
+        _tiny(tmp_path, "max_update_lag=-1").validate()
+
+
 def test_sim_error_ends_the_episode_and_training_goes_on(tmp_path, monkeypatch):
     from endoarch.sim import Simulation, SimulationError
     calls = {"n": 0}

@@ -145,9 +145,22 @@ def _worker_main(worker: int, env_kwargs: dict, cfg, seed: int, noise: float,
             ep = run_episode(env, actor, rng, random_actions=random_actions, noise=noise, seed=first_seed)
             first_seed = None
             ep.info.update(worker=worker, version=version)
-            episodes_q.put(ep)
+            if not _put(episodes_q, ep, stop, parent):
+                return
     except Exception:  # reported to the learner, which raises it with the worker's traceback
-        episodes_q.put(("error", worker, traceback.format_exc()))
+        _put(episodes_q, ("error", worker, traceback.format_exc()), stop, mp.parent_process())
+
+
+def _put(q, item, stop, parent) -> bool:
+    """Puts into a queue that may be bounded (the learner throttles exploration by not taking
+    episodes); False if the run stopped or the learner died meanwhile."""
+    while True:
+        try:
+            q.put(item, timeout=1.0)
+            return True
+        except queue.Full:
+            if stop.is_set() or (parent is not None and not parent.is_alive()):
+                return False
 
 
 class WorkerError(RuntimeError):
@@ -159,9 +172,10 @@ class ProcessSource:
 
     def __init__(self, env_kwargs: dict, cfg, seed: int, num_workers: int,
                  noise: float = 0.0, geometry_cache_size: int = 8, torch_threads: int = 1,
-                 generation: int = 0):
+                 generation: int = 0, bounded: bool = False):
         ctx = mp.get_context("spawn")
-        self.episodes_q = ctx.Queue()
+        # bounded: a worker blocks on its next finished episode while the learner takes none
+        self.episodes_q = ctx.Queue(maxsize=2 * num_workers if bounded else 0)
         self.stop = ctx.Event()
         self.weights_qs = [ctx.Queue() for _ in range(num_workers)]
         self.procs = []

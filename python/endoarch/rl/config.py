@@ -99,6 +99,12 @@ class TrainConfig:
     """Replay capacity in episodes (oldest dropped first)."""
     steps_per_update: float = 20.0
     """Exploration steps per gradient update (paper: 20)."""
+    max_update_lag: int | None = None
+    """Updates the learner may fall behind the steps_per_update schedule before exploration
+    waits for it (None: exploration never waits, and a learner slower than the schedule makes
+    fewer updates, more so beside a fast worker). Set it where runs must get the same updates
+    for the same steps (the experiment grids); then worker processes pause with at most two
+    finished episodes each waiting, and Ray actors are asked for no new episodes."""
     heatup_steps: int = 500_000
     """Exploration steps with uniformly random actions before the policy acts (paper: 5e5)."""
     exploration_noise: float = 0.0
@@ -230,6 +236,9 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        if self.max_update_lag is not None and (not isinstance(self.max_update_lag, int)
+                                                or isinstance(self.max_update_lag, bool) or self.max_update_lag < 0):
+            raise ValueError(f"max_update_lag must be None or an integer >= 0, got {self.max_update_lag!r}")
         for name in ("burn_in", "heatup_steps", "num_workers"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:

@@ -31,7 +31,8 @@ Recipe and budget: the quick preset (``rl/config.py``: small networks, rewards x
 sampling, 150-step training and evaluation episodes, targets in the lsa or the lcca: with all
 five branches 15 minutes do not get beyond pushing straight ahead) with ``total_steps`` = the
 cell budget, ``max_minutes`` a cap against a stalled cell, one evaluation halfway and one at
-the end, and each training arch kept for 4 episodes (``geometry_change_interval``, from the
+the end, one update per 4 steps held by ``max_update_lag`` (so that every cell gets the same
+updates, see STEPS_PER_UPDATE), and each training arch kept for 4 episodes (``geometry_change_interval``, from the
 full-variation recipe: a new arch costs about 0.7 s before its first step, which would dominate
 cells with many seeds). The budget is 300k exploration steps, capped at 60 minutes (a cap that
 should never bind: every cell gets the same steps). The quick run's curve
@@ -65,6 +66,12 @@ from .evaluation import wilson_interval
 FULL_RANGE = (0.7, 1.3)
 TRAIN_SEED_RANGE = [0, 2**30]
 HELD_OUT_SEED_RANGE = [2**30, 2**31]
+# Every cell makes one update per 4 steps, exploration waiting for a learner that falls 100
+# updates behind (TrainConfig.max_update_lag): without it the learner, which shares the 2 cores
+# with the worker, made 85k updates in a random-seed pilot cell (a new arch every fourth episode:
+# a slow worker) and 22k in a one-seed one, for the same 300k steps.
+STEPS_PER_UPDATE = 4.0
+MAX_UPDATE_LAG = 100
 DEFAULT_STEPS = 300_000
 DEFAULT_MAX_MINUTES = 60.0
 EMBEDDERS = ("lstm", "ff", "none")
@@ -379,7 +386,8 @@ class Experiment:
         d.update(self.spec.base)
         d.update(cell.config)
         d.update(total_steps=self.steps, max_minutes=self.max_minutes, eval_every=max(1, self.steps // 2),
-                 eval_max_steps=150, geometry_change_interval=4)
+                 eval_max_steps=150, geometry_change_interval=4, steps_per_update=STEPS_PER_UPDATE,
+                 max_update_lag=MAX_UPDATE_LAG)
         d.update(embedder=cell.embedder, evalset=str(self.evalset_path), eval_episodes=self.eval_episodes(),
                  runs_dir=str(self.runs_dir / self.name), name=cell.name, preset="quick")
         cfg = TrainConfig(**d).validate()
@@ -622,7 +630,8 @@ class Experiment:
                  "150-step episodes; the final evaluation of each cell, with its 95% Wilson interval.",
                  f"Budget per cell: {self.steps} exploration steps (training capped at "
                  f"{self.max_minutes if self.max_minutes is not None else 'no'} minutes), the quick preset's "
-                 "recipe, each training arch kept for 4 episodes" +
+                 f"recipe with one update per {STEPS_PER_UPDATE:g} steps (exploration waits for the learner), "
+                 "each training arch kept for 4 episodes" +
                  (f"; overrides: {' '.join(self.overrides)}" if self.overrides else "") + ".", "",
                  "| cell | embedder | training set | success (95% interval) | reached / episodes | steps | "
                  "training episodes | updates | hours | stop |",

@@ -357,7 +357,8 @@ class Trainer:
             return InlineSource(env_kwargs, cfg, cfg.seed, cfg.exploration_noise, cfg.geometry_cache_size,
                                 self.generation)
         return ProcessSource(env_kwargs, cfg, cfg.seed, cfg.num_workers, cfg.exploration_noise,
-                             cfg.geometry_cache_size, cfg.torch_threads, self.generation)
+                             cfg.geometry_cache_size, cfg.torch_threads, self.generation,
+                             bounded=cfg.max_update_lag is not None)
 
     def _background_evaluator(self) -> BackgroundEvaluator | None:
         cfg = self.cfg
@@ -369,8 +370,11 @@ class Trainer:
 
     def _collect(self, source) -> int:
         """Takes in the episodes that exploration has finished; returns their steps. Waits (up to
-        0.5 s) for one only when no update is due."""
+        0.5 s) for one only when no update is due, and takes none while the learner is more than
+        max_update_lag updates behind (the workers then wait, their episode queue full)."""
         behind = self._due_updates() - self.sac.updates
+        if self.cfg.max_update_lag is not None and behind > self.cfg.max_update_lag:
+            return 0
         before = self.env_steps
         for ep in source.collect(timeout=0.0 if behind > 0 else 0.5):
             self._on_episode(ep)
