@@ -177,10 +177,12 @@ def test_killed_actor_is_replaced_and_training_goes_on(cluster, tmp_path, monkey
         seen["source"] = self
         for ep in eps:
             seen.setdefault("before", []).append(ep.info["worker"])
-        # once worker 0 has delivered an episode it runs the next one: kill it mid-episode
-        if "killed" not in seen and 0 in seen.get("before", []):
-            seen["killed"] = self.actors[0]
-            ray.kill(self.actors[0])
+        # once a worker has delivered an episode it runs the next one: kill it mid-episode (the
+        # first to deliver: an actor that starts late may deliver nothing in so short a run)
+        if "killed" not in seen and seen.get("before"):
+            k = seen["slot"] = seen["before"][0]
+            seen["killed"] = self.actors[k]
+            ray.kill(self.actors[k])
             deadline = time.monotonic() + 300  # the liveness probe asks after 60 s of silence
             while self.replaced == 0 and time.monotonic() < deadline:  # until the death is noticed,
                 eps = eps + real(self, 1.0)                            # before training ends
@@ -189,11 +191,11 @@ def test_killed_actor_is_replaced_and_training_goes_on(cluster, tmp_path, monkey
     cfg = _tiny(tmp_path, "backend='ray'", "num_workers=2", "name='kill'", "total_steps=200", "eval_every=1000")
     with caplog.at_level(logging.WARNING, logger="endoarch.rl.ray_backend"):
         s = train(cfg, progress=False)
-    src = seen["source"]
-    assert src.replaced == 1 and src.lost_episodes == 1 and src.incarnation == [1, 0]
-    assert any("exploration actor 0 died" in r.getMessage() for r in caplog.records)
+    src, k = seen["source"], seen["slot"]
+    assert src.replaced == 1 and src.lost_episodes == 1 and src.incarnation == [int(k == 0), int(k == 1)]
+    assert any(f"exploration actor {k} died" in r.getMessage() for r in caplog.records)
     assert s["env_steps"] >= 200 and s["stop_reason"] == "total_steps"
-    assert src.actors[0]._actor_id != seen["killed"]._actor_id  # a new actor took worker 0's place
+    assert src.actors[k]._actor_id != seen["killed"]._actor_id  # a new actor took the worker's place
     rows = _rows(tmp_path / "kill" / "episodes.csv")
     assert sum(int(r["steps"]) for r in rows) == s["env_steps"] and src.closed
 
