@@ -3,12 +3,12 @@ and its arch, in tests/python/data/soak_cases.npz (read by test_sim_simulation.p
 
     PYTHONPATH=python python tests/python/record_soak_cases.py
 
-Each case is a control step of bench/soak.py (seed 0) that failed with a SimulationError in the
-first full soak run (bench/results/soak.json at 2f30845) and still failed after the reset fix:
-it replays that arch's episodes with the soak's own arch generator and commands, and the
-solver settings of that run (``max_bisections=4``), up to the step, and keeps the snapshot
-before it. A case is kept only if the step fails from the recorded state with those settings,
-so that the test shows the current default getting through a step that the old one could not.
+Each case is a control step of bench/soak.py (seed 0) that failed with a SimulationError when
+the solver bisected a failing substep down to 1/16 (``max_bisections=4``): it replays that
+arch's episodes with the soak's own arch generator and commands, and that setting, up to the
+step, and keeps the snapshot before it. A case is kept only if the step fails from the recorded
+state with that setting, so that the test shows the default getting through a step that four
+levels cannot.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from endoarch.sim import Simulation, SimulationError, VesselMesh, WireSpec  # no
 
 OUT = Path(__file__).resolve().parent / "data" / "soak_cases.npz"
 SEED, EPISODE_STEPS = 0, 150
-# (arch index, episode, step) of the failures that remained after the reset fix
+# (arch index, episode, step) of soak steps that fail at four bisection levels
 CASES = [(41, 1, 128), (318, 1, 141), (322, 5, 147), (557, 3, 131), (716, 1, 110)]
 OLD_MAX_BISECTIONS = 4
 

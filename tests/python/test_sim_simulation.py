@@ -342,9 +342,9 @@ def _soak_cases():
 
 @pytest.mark.parametrize("case,state", list(_soak_cases()), ids=lambda c: f"arch{c['arch_index']}" if "arch_index" in c else "")
 def test_the_soaks_hard_steps_get_through(case, state, tmp_path_factory):
-    """Steps of a wire pushed hard into a branch on which the first soak's solver failed even at
-    1/16 of a substep with every fallback (tests/python/record_soak_cases.py recorded them): the
-    six bisection levels get them through."""
+    """Steps of a wire pushed hard into a branch that fail at 1/16 of a substep with every
+    fallback (recorded from bench/soak.py by tests/python/record_soak_cases.py): the six
+    bisection levels get them through."""
     arch = AorticArch.generate(**case["params"])
     assert arch.geometry_id == case["geometry_id"]
     vessel = VesselMesh.from_lumen_mesh(arch.lumen_mesh(cache_dir=tmp_path_factory.mktemp("soak")))

@@ -43,9 +43,9 @@ struct SimulationOptions {
   NewtonOptions newton = {40, 1e-5, 30};
   // A substep whose Newton solve fails is retried as two half steps, down to 2^-max_bisections of
   // the substep (snap-through of the tip, sudden contact changes); only then the step fails.
-  // Six levels, not four: the soak's five failing steps left after the reset fix (a wire pushed
-  // hard into a branch) all converged at 1/32 or 1/64 of a substep, in less time than the
-  // fallbacks below took to fail at 1/16 (bench/soak.py).
+  // Six levels: steps of a wire pushed hard into a branch (bench/soak.py's recorded cases,
+  // tests/python/data/soak_cases.npz) converge at 1/32 or 1/64 of a substep, sooner than the
+  // fallbacks below fail at 1/16.
   int max_bisections = 6;
   // Snap damping (pseudo-transient continuation): a substep whose Newton solve still fails at
   // the smallest bisection is retried with the drag raised to this rate, then 10x and 100x it.

@@ -67,9 +67,9 @@ FULL_RANGE = (0.7, 1.3)
 TRAIN_SEED_RANGE = [0, 2**30]
 HELD_OUT_SEED_RANGE = [2**30, 2**31]
 # Every cell makes one update per 4 steps, exploration waiting for a learner that falls 100
-# updates behind (TrainConfig.max_update_lag): without it the learner, which shares the 2 cores
-# with the worker, made 85k updates in a random-seed pilot cell (a new arch every fourth episode:
-# a slow worker) and 22k in a one-seed one, for the same 300k steps.
+# updates behind (TrainConfig.max_update_lag): free, the learner shares the 2 cores with the
+# worker and makes several times fewer updates beside a fast worker (few seeds: no new arches to
+# build) than beside a slow one, for the same steps (results/seed-count/pilot).
 STEPS_PER_UPDATE = 4.0
 MAX_UPDATE_LAG = 100
 DEFAULT_STEPS = 300_000
