@@ -39,7 +39,7 @@ def simulation(arch: AorticArch, vessel: VesselMesh, **options) -> Simulation:
 
 
 def replay(index: int, episode: int, step: int):
-    """(arch parameters, snapshot before the step, its command)."""
+    """(arch parameters, arch, vessel, the snapshot before the step, its command)."""
     rng = arch_generator(SEED, index)
     params = GeometryDistribution.paper().sample_params(rng)
     arch = AorticArch.generate(**params)

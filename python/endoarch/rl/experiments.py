@@ -32,18 +32,18 @@ sampling, 150-step training and evaluation episodes, targets in the lsa or the l
 five branches 15 minutes do not get beyond pushing straight ahead) with ``total_steps`` = the
 cell budget, ``max_minutes`` a cap against a stalled cell, one evaluation halfway and one at
 the end, one update per 4 steps held by ``max_update_lag`` (so that every cell gets the same
-updates, see STEPS_PER_UPDATE), and each training arch kept for 4 episodes (``geometry_change_interval``, from the
-full-variation recipe: a new arch costs about 0.7 s before its first step, which would dominate
-cells with many seeds). The budget is 300k exploration steps, capped at 60 minutes (a cap that
-should never bind: every cell gets the same steps). The quick run's curve
-(``results/quick/eval.csv``) was at 20-35% on held-out arches after 150k steps and 50% after
-233k, still climbing. Exploration runs at about 330 steps/s where the arches repeat (few seeds)
-but at about 170 where every fourth episode brings a new one (many or random seeds, any scale
-range): meshing, the simulation and its first distance-field bricks cost about 2 s per arch,
-as much as its four episodes. So a cell takes 20-40 minutes with its two evaluations, and the
-three default grids' 40 cells (16 seed-count, 12 per scale experiment) about 22 hours, within
-the 24 that the issue allows; 500k steps would take about 34. The table reports the final evaluation (not the best one,
-which is selected on the same eval set).
+updates, see STEPS_PER_UPDATE), and each training arch kept for 4 episodes
+(``geometry_change_interval``, from the full-variation recipe: a new arch costs about 0.7 s
+before its first step, which would dominate cells with many seeds). The budget is 300k
+exploration steps, capped at 60 minutes (a cap that should never bind: every cell gets the
+same steps). The quick run's curve (``results/quick/eval.csv``) was at 20-35% on held-out
+arches after 150k steps and 50% after 233k, still climbing. Exploration runs at about 330
+steps/s where the arches repeat (few seeds) but at about 170 where every fourth episode brings
+a new one (many or random seeds, any scale range): meshing, the simulation and its first
+distance-field bricks cost about 2 s per arch, as much as its four episodes. So a cell takes
+20-40 minutes with its two evaluations, and the three default grids' 40 cells (16 seed-count,
+12 per scale experiment) about 22 hours; 500k steps would take about 34. The table reports the
+final evaluation (not the best one, which is selected on the same eval set).
 """
 
 from __future__ import annotations
