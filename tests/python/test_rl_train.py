@@ -126,14 +126,16 @@ def test_worker_process_run(tmp_path):
     assert int(rows[-1]["version"]) >= 1
 
 
-def _largest_update_lag(tmp_path, name, *extra):
-    """A worker-process run whose learner is slowed to about 40 updates/s, one update due per
-    step: the most updates it was behind its schedule at any collected episode."""
+def _largest_update_lag(tmp_path, name, heatup_steps=40):
+    """The most updates run `name` (one update due per step after the tiny heat-up) was behind
+    its schedule at any collected episode, from its episodes.csv."""
     rows = _rows(tmp_path / name / "episodes.csv")
-    return max(int(r["env_steps"]) - 40 + 1 - int(r["updates"]) for r in rows if int(r["env_steps"]) >= 40)
+    return max(int(r["env_steps"]) - heatup_steps + 1 - int(r["updates"])
+               for r in rows if int(r["env_steps"]) >= heatup_steps)
 
 
 def test_max_update_lag_makes_exploration_wait_for_the_learner(tmp_path, monkeypatch):
+    """A worker-process run whose learner is slowed to about 40 updates/s."""
     import time
     from endoarch.rl.sac import SAC
     update = SAC.update

@@ -3,7 +3,9 @@ no tunnelling under random actions at full speed (validation case 14), determini
 failures and bad input."""
 
 import dataclasses
+import json
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -114,6 +116,7 @@ def test_an_episode_after_reset_steps_as_in_a_new_simulation(arch_vessel, first_
         used.step(40.0, 0.5)
         fresh.step(40.0, 0.5)
         np.testing.assert_array_equal(used.wire_positions(), fresh.wire_positions(), err_msg=f"step {k}")
+
 
 def test_snapshot_and_restore_repeat_the_steps_bit_for_bit(arch_vessel):
     sim = make_sim(arch_vessel)
@@ -331,16 +334,15 @@ def test_step_returns_every_step_stats_field(arch_vessel):
 
 
 def _soak_cases():
-    import json
-    from pathlib import Path
+    """The recorded hard steps (tests/python/record_soak_cases.py): (case, snapshot state) params."""
     data = np.load(Path(__file__).parent / "data" / "soak_cases.npz")
     for case in json.loads(str(data["meta"])):
         prefix = case["name"] + "."
         state = {k[len(prefix):]: data[k] for k in data.files if k.startswith(prefix)}
-        yield case, state
+        yield pytest.param(case, state, id=f"arch{case['arch_index']}")
 
 
-@pytest.mark.parametrize("case,state", list(_soak_cases()), ids=lambda c: f"arch{c['arch_index']}" if "arch_index" in c else "")
+@pytest.mark.parametrize("case,state", list(_soak_cases()))
 def test_the_soaks_hard_steps_get_through(case, state, tmp_path_factory):
     """Steps of a wire pushed hard into a branch that fail at 1/16 of a substep with every
     fallback (recorded from bench/soak.py by tests/python/record_soak_cases.py): the six
