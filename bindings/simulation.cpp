@@ -72,6 +72,8 @@ void bind_simulation(py::module_& m) {
                      "1/s, drag of the retries of a substep that failed at the smallest bisection (0 = off)")
       .def_readwrite("hold_when_stuck", &SimulationOptions::hold_when_stuck,
                      "a substep that still fails is redone holding the inserted length, then the rotation")
+      .def_readwrite("patient_iterations", &SimulationOptions::patient_iterations,
+                     "Newton iterations per solve in the last try of a substep that failed everything else (0: off)")
       .def_readwrite("kinematic_twist", &SimulationOptions::kinematic_twist,
                      "the reference's rotation model: every rest frame turned at once")
       .def_readwrite("max_insertion_force", &SimulationOptions::max_insertion_force,
@@ -88,6 +90,7 @@ void bind_simulation(py::module_& m) {
       .def_readonly("stalled_substeps", &StepStats::stalled_substeps, "the insertion force limit stopped the advance")
       .def_readonly("held_substeps", &StepStats::held_substeps, "redone holding the proximal end (hold_when_stuck)")
       .def_readonly("damped_substeps", &StepStats::damped_substeps, "converged only with snap damping")
+      .def_readonly("patient_substeps", &StepStats::patient_substeps, "converged only in the patient last try")
       .def_readonly("multiplier_updates", &StepStats::multiplier_updates,
                     "re-solves after raising pressed-in contacts' multipliers")
       .def_readonly("contact_follows", &StepStats::contact_follows,

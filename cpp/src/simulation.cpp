@@ -70,6 +70,7 @@ void SimulationOptions::validate() const {
                                 std::to_string(max_bisections));
   require_non_negative(snap_damping_rate, "snap_damping_rate", "1/s", " (0 = off)");
   require_non_negative(max_insertion_force, "max_insertion_force", "N", " (0 = no limit)");
+  require_at_least(patient_iterations, 0, "patient_iterations");
   contact.validate();
   require_at_least(newton.max_iterations, 1, "newton.max_iterations");
   require_positive(newton.step_tolerance, "newton.step_tolerance", "");
@@ -100,6 +101,7 @@ Simulation::Simulation(const WireSpec& wire, std::shared_ptr<const Wall> wall, c
   start_state_ = rod_.state();
   control_backup_ = start_state_;
   substep_backup_.assign(options_.max_bisections + 1, start_state_);
+  iteration_limit_ = options_.newton.max_iterations;
   reset();
 }
 
@@ -210,6 +212,7 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
   rod_.forget_regularisation();    // a control step depends on its start state only (snapshots)
   const double length0 = inserted_length_, rotation0 = rotation_;
   StepStats stats;
+  iteration_limit_ = options_.newton.max_iterations;  // (also after an exception in the last try)
   for (int k = 0; k < options_.substeps; ++k) {
     SolveReport last;
     // Once the insertion force limit (or a hold, below) has stopped the advance, the rest of this
@@ -229,6 +232,13 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
       rewind(substep_backup_[0], length_k, rotation_k);  // the state at the start of this substep
       ++stats.held_substeps;
       ok = advance(dt, 0.0, w_h, 0, stats, last);
+    }
+    if (!ok && options_.patient_iterations > options_.newton.max_iterations) {
+      rewind(substep_backup_[0], length_k, rotation_k);
+      iteration_limit_ = options_.patient_iterations;
+      ok = advance(dt, v_k, w, 0, stats, last);
+      iteration_limit_ = options_.newton.max_iterations;
+      if (ok) ++stats.patient_substeps;
     }
     if (!ok) {
       rewind(control_backup_, length0, rotation0);  // back to the start of the control step
@@ -262,7 +272,9 @@ SolveReport Simulation::solve_substep(const RodState& before, double length0, do
   const double slide = (inserted_length_ - length0) / dt;
   place_outside_nodes(slide);
   rod_.set_predictor_slide(slide - slide0);
-  const SolveReport r = rod_.step(dt, options_.newton);
+  NewtonOptions newton = options_.newton;
+  newton.max_iterations = iteration_limit_;
+  const SolveReport r = rod_.step(dt, newton);
   stats.newton_iterations += r.iterations;
   stats.backtracks += r.backtracks;
   stats.multiplier_updates += r.multiplier_updates;

@@ -554,6 +554,14 @@ class SimulationOptions:
     def max_translation_speed(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
+    def patient_iterations(self) -> int:
+        """
+        Newton iterations per solve in the last try of a substep that failed everything else (0: off)
+        """
+    @patient_iterations.setter
+    def patient_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
     def shaft_element_length(self) -> float:
         """
         m, elements on the shaft
@@ -649,6 +657,11 @@ class StepStats:
     @property
     def newton_iterations(self) -> int:
         ...
+    @property
+    def patient_substeps(self) -> int:
+        """
+        converged only in the patient last try
+        """
     @property
     def regularisations(self) -> int:
         ...

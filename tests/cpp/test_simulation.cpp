@@ -272,6 +272,7 @@ TEST(Simulation, EachBadOptionIsNamed) {
   EXPECT_PRED3(names, message([](auto& o) { o.max_bisections = 31; }), "max_bisections", "got 31");
   EXPECT_PRED3(names, message([](auto& o) { o.snap_damping_rate = INFINITY; }), "snap_damping_rate", "inf 1/s");
   EXPECT_PRED3(names, message([](auto& o) { o.max_insertion_force = -2.0; }), "max_insertion_force", "-2 N");
+  EXPECT_PRED3(names, message([](auto& o) { o.patient_iterations = -1; }), "patient_iterations", "got -1");
   EXPECT_PRED3(names, message([](auto& o) { o.contact.friction = -0.1; }), "friction", "-0.1");
   EXPECT_PRED3(names, message([](auto& o) { o.contact.normal_stiffness = 0.0; }), "normal_stiffness", "0");
   EXPECT_PRED3(names, message([](auto& o) { o.newton.max_iterations = 0; }), "newton.max_iterations", "got 0");

@@ -3,12 +3,14 @@ and its arch, in tests/python/data/soak_cases.npz (read by test_sim_simulation.p
 
     PYTHONPATH=python python tests/python/record_soak_cases.py
 
-Each case is a control step of bench/soak.py (seed 0) that failed with a SimulationError when
-the solver bisected a failing substep down to 1/16 (``max_bisections=4``): it replays that
-arch's episodes with the soak's own arch generator and commands, and that setting, up to the
-step, and keeps the snapshot before it. A case is kept only if the step fails from the recorded
-state with that setting, so that the test shows the default getting through a step that four
-levels cannot.
+Each case is a control step of bench/soak.py (seed 0) that failed with a SimulationError in a
+soak run with the options of its day: the first run bisected a failing substep down to 1/16
+(``max_bisections=4``) and had no patient last try, the second bisected down to 1/64 and had
+none either (``patient_iterations=0``). It replays that arch's episodes with the soak's own arch
+generator and commands, and those options, up to the step, and keeps the snapshot before it. A
+case is kept only if the step still fails from the recorded state with those options and passes
+with the defaults, so that the test shows the default getting through a step that the older
+settings cannot.
 """
 
 from __future__ import annotations
@@ -28,9 +30,14 @@ from endoarch.sim import Simulation, SimulationError, VesselMesh, WireSpec  # no
 
 OUT = Path(__file__).resolve().parent / "data" / "soak_cases.npz"
 SEED, EPISODE_STEPS = 0, 150
-# (arch index, episode, step) of soak steps that fail at four bisection levels
-CASES = [(41, 1, 128), (318, 1, 141), (322, 5, 147), (557, 3, 131), (716, 1, 110)]
-OLD_MAX_BISECTIONS = 4
+# The options of the soak runs that found the cases (each before the fix that gets them through).
+FOUR_BISECTIONS = {"max_bisections": 4, "patient_iterations": 0}
+NO_PATIENT_TRY = {"patient_iterations": 0}
+# (arch index, episode, step, the soak's options) of soak steps that failed
+CASES = [(41, 1, 128, FOUR_BISECTIONS), (318, 1, 141, FOUR_BISECTIONS), (322, 5, 147, FOUR_BISECTIONS),
+         (557, 3, 131, FOUR_BISECTIONS), (716, 1, 110, FOUR_BISECTIONS),
+         (44, 5, 135, NO_PATIENT_TRY), (68, 3, 125, NO_PATIENT_TRY), (225, 1, 145, NO_PATIENT_TRY),
+         (676, 5, 141, NO_PATIENT_TRY), (715, 5, 127, NO_PATIENT_TRY), (742, 3, 133, NO_PATIENT_TRY)]
 
 
 def simulation(arch: AorticArch, vessel: VesselMesh, **options) -> Simulation:
@@ -38,13 +45,14 @@ def simulation(arch: AorticArch, vessel: VesselMesh, **options) -> Simulation:
                       max_insertion_force=0.0, **options)
 
 
-def replay(index: int, episode: int, step: int):
-    """(arch parameters, arch, vessel, the snapshot before the step, its command)."""
+def replay(index: int, episode: int, step: int, options: dict):
+    """(arch parameters, arch, vessel, the snapshot before the step, its command) on the
+    trajectory of a soak run with these simulation options."""
     rng = arch_generator(SEED, index)
     params = GeometryDistribution.paper().sample_params(rng)
     arch = AorticArch.generate(**params)
     vessel = VesselMesh.from_lumen_mesh(arch.lumen_mesh())
-    sim = simulation(arch, vessel, max_bisections=OLD_MAX_BISECTIONS)  # the soak's trajectory
+    sim = simulation(arch, vessel, **options)  # the soak's trajectory
     for ep in range(episode + 1):
         sim.reset()
         for k in range(EPISODE_STEPS):
@@ -57,21 +65,28 @@ def replay(index: int, episode: int, step: int):
 
 def main() -> None:
     arrays, meta = {}, []
-    for index, episode, step in CASES:
-        params, arch, vessel, snap, (v, w) = replay(index, episode, step)
-        old = simulation(arch, vessel, max_bisections=OLD_MAX_BISECTIONS)
+    for index, episode, step, options in CASES:
+        params, arch, vessel, snap, (v, w) = replay(index, episode, step, options)
+        old = simulation(arch, vessel, **options)
         old.restore(snap)
         try:
             old.step(v, w)
-            print(f"arch {index}: the step passes with max_bisections={OLD_MAX_BISECTIONS} now; not kept")
+            print(f"arch {index}: the step passes with {options} now; not kept")
             continue
         except SimulationError:
             pass
+        new = simulation(arch, vessel)
+        new.restore(snap)
+        try:
+            new.step(v, w)
+        except SimulationError as exc:
+            print(f"arch {index}: the step fails with the defaults too ({exc}); not kept")
+            continue
         name = f"c{len(meta)}"
         for key, value in snap.state().items():
             arrays[f"{name}.{key}"] = value
         meta.append({"name": name, "arch_index": index, "episode": episode, "step": step, "params": params,
-                     "command": [v, w], "geometry_id": arch.geometry_id})
+                     "command": [v, w], "geometry_id": arch.geometry_id, "fails_with": options})
         print(f"arch {index} ({arch.geometry_id}) episode {episode} step {step}: kept")
     OUT.parent.mkdir(exist_ok=True)
     np.savez_compressed(OUT, meta=np.array(json.dumps(meta)), **arrays)

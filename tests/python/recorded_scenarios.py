@@ -42,14 +42,15 @@ class StatSum:
 
 def run_starved_push(seed: int, hold: bool, max_newton_iterations: int, steps: int = 30):
     """The J-tip pushed (40 mm/s x U(0.3, 1)) and twisted (3.14 rad/s x U(-1, 1), default_rng(seed))
-    into a type I arch (seed 1) with the Newton solve starved to a few iterations and snap damping
-    off; returns (control steps completed, held substeps, error message or "")."""
+    into a type I arch (seed 1) with the Newton solve starved to a few iterations, and snap damping
+    and the patient last try off; returns (control steps completed, held substeps, error message or "")."""
     from endoarch.anatomy import AorticArch
     from endoarch.sim import Simulation, SimulationError, WireSpec
 
     arch = AorticArch.generate("I", 1)
     sim = Simulation(WireSpec.jtip_paper(), arch.lumen_mesh(), arch.insertion_point, arch.insertion_direction,
-                     max_iterations=max_newton_iterations, hold_when_stuck=hold, snap_damping_rate=0.0)
+                     max_iterations=max_newton_iterations, hold_when_stuck=hold, snap_damping_rate=0.0,
+                     patient_iterations=0)
     rng = np.random.default_rng(seed)
     held = 0
     for k in range(steps):
@@ -73,10 +74,10 @@ def twist_and_push_commands(seed: int, n: int):
 
 def run_twisted_push(seed: int, n: int, snap_damping_rate: float):
     """Type I arch seed 4 at scale 1, env seed 4, the 2 N hand limit, twist_and_push_commands(seed,
-    n); returns (final info, damped substeps)."""
+    n), the patient last try off; returns (final info, damped substeps)."""
     env = AorticArchNav(arch_types=["I"], seeds=[4], width_scale=1.0, height_scale=1.0, mode="eval",
                         max_insertion_force=2.0, max_episode_steps=n,
-                        sim_options={"snap_damping_rate": snap_damping_rate})
+                        sim_options={"snap_damping_rate": snap_damping_rate, "patient_iterations": 0})
     env.reset(seed=4)
     damped = StatSum(env, "damped_substeps")
     info = {}

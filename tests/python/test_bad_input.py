@@ -951,7 +951,7 @@ SIM_KWARGS = ["friction", "substeps", "max_translation_speed", "max_rotation_spe
               "shaft_element_length", "tip_point_spacing", "tip_point_length", "shaft_point_spacing",
               "damping_rate", "sdf_spacing", "max_iterations", "step_tolerance", "max_backtracks",
               "max_bisections", "normal_stiffness", "tangential_stiffness", "alarm_distance", "curvature_range",
-              "max_insertion_force", "snap_damping_rate"]
+              "max_insertion_force", "snap_damping_rate", "patient_iterations"]
 
 
 @SOME

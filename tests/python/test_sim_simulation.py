@@ -199,7 +199,7 @@ def test_a_failed_step_raises_and_the_simulation_can_be_reset(arch_vessel):
         sim.step(40.0, 0.0)
     arch, vessel = arch_vessel
     strict = Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction,
-                        max_iterations=1, hold_when_stuck=False)
+                        max_iterations=1, hold_when_stuck=False, patient_iterations=0)
     with pytest.raises(SimulationError, match="failed"):
         for _ in range(30):
             before = strict.wire_positions()
@@ -227,10 +227,11 @@ def test_a_substep_that_fails_at_every_bisection_is_held_instead_of_failing():
 
 def test_a_snapping_twisted_wire_is_damped_instead_of_failing():
     """A recorded scenario (recorded_scenarios.TWISTED_PUSH: type I arch seed 4 at scale 1,
-    twist_and_push_commands): without snap damping a step fails at every bisection (the snapping
-    wire has no equilibrium near its start, and the iterates throw a collision point through the
-    wall); with it (the default) the step goes through with damped substeps. If a core change makes
-    the first run pass, re-record with tests/python/record_scenarios.py."""
+    twist_and_push_commands, the patient last try off): without snap damping a step fails at
+    every bisection (the snapping wire has no equilibrium near its start, and the iterates throw
+    a collision point through the wall); with it (the default) the step goes through with damped
+    substeps. If a core change makes the first run pass, re-record with
+    tests/python/record_scenarios.py."""
     seed, fail_step = TWISTED_PUSH["seed"], TWISTED_PUSH["fail_step"]
     info, _ = run_twisted_push(seed, fail_step, 0.0)
     assert info["steps"] == fail_step and "through the vessel wall" in info.get("sim_error", ""), (
@@ -329,7 +330,7 @@ def test_step_returns_every_step_stats_field(arch_vessel):
     sim = make_sim(arch_vessel)
     st = sim.step(40.0, 0.0)
     fields = [name for name, attr in vars(_core.StepStats).items() if isinstance(attr, property)]
-    assert sorted(st) == sorted(fields) and len(fields) == 15
+    assert sorted(st) == sorted(fields) and len(fields) == 16
     assert st["newton_iterations"] > 0 and st["seconds_total"] > 0
 
 
@@ -344,9 +345,9 @@ def _soak_cases():
 
 @pytest.mark.parametrize("case,state", list(_soak_cases()))
 def test_the_soaks_hard_steps_get_through(case, state, tmp_path_factory):
-    """Steps of a wire pushed hard into a branch that fail at 1/16 of a substep with every
-    fallback (recorded from bench/soak.py by tests/python/record_soak_cases.py): the six
-    bisection levels get them through."""
+    """Steps of a wire pushed hard into a branch that failed in a soak run with every fallback of
+    its day (recorded from bench/soak.py by tests/python/record_soak_cases.py): at four bisection
+    levels without the patient last try, or at six without it. The defaults get them through."""
     arch = AorticArch.generate(**case["params"])
     assert arch.geometry_id == case["geometry_id"]
     vessel = VesselMesh.from_lumen_mesh(arch.lumen_mesh(cache_dir=tmp_path_factory.mktemp("soak")))
@@ -360,9 +361,11 @@ def test_the_soaks_hard_steps_get_through(case, state, tmp_path_factory):
         return s
 
     with pytest.raises(SimulationError, match="failed"):
-        sim(max_bisections=4).step(v, w)  # still a hard step (else re-record the cases)
+        sim(**case["fails_with"]).step(v, w)  # still a hard step (else re-record the cases)
     s = sim()
     stats = s.step(v, w)
     assert stats["bisections"] > 0
+    if "max_bisections" not in case["fails_with"]:  # only the patient try changed for these
+        assert stats["patient_substeps"] > 0
     assert np.isfinite(s.wire_positions()).all()
     s.step(v, w)  # and the wire goes on from there

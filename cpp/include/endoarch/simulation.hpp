@@ -63,6 +63,14 @@ struct SimulationOptions {
   // also the rotation; the rest of the control step holds the inserted length. Only if holding
   // fails too does the step raise. false: such a substep fails the step at once.
   bool hold_when_stuck = true;
+  // The last try for a substep that failed all of the above: it is redone from its start (with
+  // its bisections and fallbacks) allowing this many Newton iterations per solve. A wire pushed
+  // hundreds of millimetres into an arch, wound up with a hundred or more contacts switching
+  // between stick and slip, converges only linearly: some of its substeps need 100-200
+  // iterations whatever their length, so bisecting does not help them (bench/soak.py's failures,
+  // tests/python/data/soak_cases.npz). Steps that pass without it are unchanged. 0 (or at most
+  // newton.max_iterations) disables it.
+  int patient_iterations = 200;
   // false: rotation reaches the deployed wire through its torsional stiffness (physical);
   // true: the reference's kinematic twist, every rest frame turned at once (for parity with
   // SOFA/BeamAdapter-trained policies: no torsional wind-up, friction cannot resist it).
@@ -94,6 +102,7 @@ struct StepStats {
                              // rest of the control step then holds the inserted length)
   int held_substeps = 0;     // substeps redone holding the proximal end (hold_when_stuck)
   int damped_substeps = 0;   // substeps that converged only with snap damping
+  int patient_substeps = 0;  // substeps that converged only in the patient last try
   int multiplier_updates = 0;  // re-solves after raising pressed-in contacts' multipliers
   int contact_follows = 0;     // Newton iterations after which points that slid far were re-linearised
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0, seconds_total = 0.0;
@@ -167,6 +176,7 @@ class Simulation {
   // Scratch: backups within one step.
   RodState start_state_, control_backup_;
   std::vector<RodState> substep_backup_;
+  int iteration_limit_ = 0;  // Newton iterations per solve: newton.max_iterations, or patient_iterations in the last try
 };
 
 }  // namespace endoarch

@@ -105,6 +105,11 @@ class SimulationOptions:
     """A substep that still fails (a tip jammed against the wall that the push would drive through
     it) is redone holding the inserted length, then the rotation too, and the step goes on
     (``step()["held_substeps"]`` counts them); False: the step fails at once."""
+    patient_iterations: int = _si(_CORE.patient_iterations)
+    """The last try of a substep that failed all of the above: redone from its start allowing this
+    many Newton iterations per solve (a wire wound up with a hundred contacts switching between
+    stick and slip converges only linearly, whatever the step length); ``step()["patient_substeps"]``
+    counts them. 0 (or at most ``newton.max_iterations``) turns it off."""
     kinematic_twist: bool = _si(_CORE.kinematic_twist)
     """False: rotation reaches the deployed wire through its torsional stiffness; True: the
     reference simulator's rotation model (all rest frames turned at once)."""
