@@ -862,6 +862,11 @@ SolveReport RodSystem::solve_static(int load_steps, const NewtonOptions& options
 // Re-linearisation rounds of a dynamic step: a buckled shaft that snaps slides collision points
 // millimetres along a curved wall within one substep, past what one tangent plane describes.
 constexpr int kRelinearisations = 10;
+// How deep in the wall, by the distance field, a contact may end an accepted step (its
+// multiplier is raised beyond it, and the substep fails if it stays). The field's trilinear
+// interpolation errs by up to about 0.03 mm against the mesh near sharp walls (bench/soak.py's
+// exact checks), so this keeps the penetration of the mesh itself within 0.1 mm.
+constexpr double kPenetrationLimit = 7e-5;
 
 SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
   if (!(std::isfinite(dt) && dt > 0.0))
@@ -936,7 +941,7 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
       // Pressed in by the penalty beyond the final check's tolerance: raise their multipliers and
       // solve again, a few iterations from the converged state, instead of failing the substep
       // and bisecting it (two more full solves); StepStats::multiplier_updates counts them.
-      if (round + 1 < kRelinearisations && raise_pressed_multipliers(wall_contact_, state_.position, first_, 1e-4) > 0) {
+      if (round + 1 < kRelinearisations && raise_pressed_multipliers(wall_contact_, state_.position, first_, kPenetrationLimit) > 0) {
         ++report.multiplier_updates;
         sampled = false;
         report.status = newton(dt, 1.0, options, report);
@@ -947,9 +952,9 @@ SolveReport RodSystem::step(double dt, const NewtonOptions& options) {
     if (escaped > 0) report.status = SolveStatus::LeftLumen;
     else report.status = newton(dt, 1.0, options, report);
   }
-  // Still through the wall by more than 0.1 mm: the step fails (the caller retries shorter ones).
+  // Still through the wall beyond the limit: the step fails (the caller retries shorter ones).
   if (wall && report.ok() &&
-      timed(report.seconds_wall, [&] { return penetrating_points(wall_contact_, state_.position, first_, 1e-4, sampled); }) > 0)
+      timed(report.seconds_wall, [&] { return penetrating_points(wall_contact_, state_.position, first_, kPenetrationLimit, sampled); }) > 0)
     report.status = SolveStatus::LeftLumen;
   if (!report.ok()) {
     state_ = step_backup_;

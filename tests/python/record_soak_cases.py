@@ -9,8 +9,12 @@ soak run with the options of its day: the first run bisected a failing substep d
 none either (``patient_iterations=0``). It replays that arch's episodes with the soak's own arch
 generator and commands, and those options, up to the step, and keeps the snapshot before it. A
 case is kept only if the step still fails from the recorded state with those options and passes
-with the defaults, so that the test shows the default getting through a step that the older
-settings cannot.
+with the defaults.
+
+The trajectories depend on the core as well: the cases replay on the core of commit 4ef2435
+(build it in a git worktree), before contacts were held within 0.07 mm of the distance field.
+With that change most of these steps pass with the older options too; the test checks that each
+still fails without any fallback and passes with the defaults.
 """
 
 from __future__ import annotations
@@ -36,8 +40,10 @@ NO_PATIENT_TRY = {"patient_iterations": 0}
 # (arch index, episode, step, the soak's options) of soak steps that failed
 CASES = [(41, 1, 128, FOUR_BISECTIONS), (318, 1, 141, FOUR_BISECTIONS), (322, 5, 147, FOUR_BISECTIONS),
          (557, 3, 131, FOUR_BISECTIONS), (716, 1, 110, FOUR_BISECTIONS),
-         (44, 5, 135, NO_PATIENT_TRY), (68, 3, 125, NO_PATIENT_TRY), (225, 1, 145, NO_PATIENT_TRY),
-         (676, 5, 141, NO_PATIENT_TRY), (715, 5, 127, NO_PATIENT_TRY), (742, 3, 133, NO_PATIENT_TRY)]
+         (44, 5, 135, NO_PATIENT_TRY), (68, 3, 125, NO_PATIENT_TRY), (676, 5, 141, NO_PATIENT_TRY),
+         (715, 5, 127, NO_PATIENT_TRY), (742, 3, 133, NO_PATIENT_TRY)]
+# Left out: (225, 1, 145), whose step passes without any fallback once contacts are held within
+# 0.07 mm of the field.
 
 
 def simulation(arch: AorticArch, vessel: VesselMesh, **options) -> Simulation:

@@ -22,7 +22,7 @@ from endoarch.envs import AorticArchNav
 # physics by even an ulp can make a knife-edge case pass, and record_scenarios.py then finds new
 # constants.
 STARVED_PUSH = {"seed": 0, "max_newton_iterations": 2}  # run_starved_push
-TWISTED_PUSH = {"seed": 124, "fail_step": 99}     # run_twisted_push
+TWISTED_PUSH = {"seed": 15, "fail_step": 81}      # run_twisted_push
 PUSH_LIMIT_LCCA = {"arch_seed": 9}                # run_push_limit
 
 

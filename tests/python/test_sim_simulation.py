@@ -343,29 +343,47 @@ def _soak_cases():
         yield pytest.param(case, state, id=f"arch{case['arch_index']}")
 
 
-@pytest.mark.parametrize("case,state", list(_soak_cases()))
-def test_the_soaks_hard_steps_get_through(case, state, tmp_path_factory):
-    """Steps of a wire pushed hard into a branch that failed in a soak run with every fallback of
-    its day (recorded from bench/soak.py by tests/python/record_soak_cases.py): at four bisection
-    levels without the patient last try, or at six without it. The defaults get them through."""
+NO_FALLBACKS = {"max_bisections": 0, "snap_damping_rate": 0.0, "hold_when_stuck": False, "patient_iterations": 0}
+
+
+def _soak_case_simulation(case, state, cache_dir):
+    """sim(**options): a Simulation of the case's arch restored to its recorded state."""
     arch = AorticArch.generate(**case["params"])
     assert arch.geometry_id == case["geometry_id"]
-    vessel = VesselMesh.from_lumen_mesh(arch.lumen_mesh(cache_dir=tmp_path_factory.mktemp("soak")))
+    vessel = VesselMesh.from_lumen_mesh(arch.lumen_mesh(cache_dir=cache_dir))
     snap = _core.SimulationSnapshot.from_state(state)
-    v, w = case["command"]
 
     def sim(**options):
         s = Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction,
                        max_insertion_force=0.0, **options)
         s.restore(snap)
         return s
+    return sim
 
+
+@pytest.mark.parametrize("case,state", list(_soak_cases()))
+def test_the_soaks_hard_steps_get_through(case, state, tmp_path_factory):
+    """Steps of a wire pushed hard into a branch that failed in a soak run with every fallback of
+    its day (recorded from bench/soak.py by tests/python/record_soak_cases.py). Each still fails
+    without any fallback; the defaults get it through, and the wire goes on."""
+    sim = _soak_case_simulation(case, state, tmp_path_factory.mktemp("soak"))
+    v, w = case["command"]
     with pytest.raises(SimulationError, match="failed"):
-        sim(**case["fails_with"]).step(v, w)  # still a hard step (else re-record the cases)
+        sim(**NO_FALLBACKS).step(v, w)  # still a hard step (else re-record the cases)
     s = sim()
     stats = s.step(v, w)
     assert stats["bisections"] > 0
-    if "max_bisections" not in case["fails_with"]:  # only the patient try changed for these
-        assert stats["patient_substeps"] > 0
     assert np.isfinite(s.wire_positions()).all()
     s.step(v, w)  # and the wire goes on from there
+
+
+def test_the_patient_try_gets_a_wound_up_wire_through(tmp_path_factory):
+    """The recorded soak step of arch 742 (310 mm of wire in a type V arch, 156 contacts): every
+    fallback but the patient last try fails it; with the last try (the default) it passes."""
+    case, state = next(p.values for p in _soak_cases() if p.values[0]["arch_index"] == 742)
+    sim = _soak_case_simulation(case, state, tmp_path_factory.mktemp("soak"))
+    v, w = case["command"]
+    with pytest.raises(SimulationError, match="failed"):
+        sim(patient_iterations=0).step(v, w)
+    stats = sim().step(v, w)
+    assert stats["patient_substeps"] >= 1
