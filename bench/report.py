@@ -69,6 +69,12 @@ def soak(d: dict) -> list[str]:
         f"{d['worst_exact_gap_mm']} mm |",
         f"| step time median / p99 / p99.9 / worst | {st['median']} / {st['p99']} / {st['p99.9']} / {st['max']} ms |",
     ]
+    if "exact_checks" in d:
+        lines.insert(-1, f"| penetrations beyond 0.1 mm: steps by the field / exact checks | "
+                         f"{d['penetrating_steps_by_field']} / {d['penetrating_exact_checks']} of {d['exact_checks']:,} |")
+    if "fallbacks_per_10k_steps" in d:
+        fb = d["fallbacks_per_10k_steps"]
+        lines.append("| fallbacks per 10,000 steps: " + " / ".join(fb) + " | " + " / ".join(str(v) for v in fb.values()) + " |")
     if "step_ms_without_field_builds" in d:
         sb = d["step_ms_without_field_builds"]
         lines.append(f"| the same without first-read brick builds | {sb['median']} / {sb['p99']} / {sb['p99.9']} / "

@@ -13,7 +13,8 @@ leak shows as growing resident memory.
 Reported: unhandled exceptions (anything but a SimulationError, which ends its episode and is
 counted per 10,000 episodes, each with where it happened and its message), the worst penetration at an accepted step (the most negative
 contact gap the simulator reports at the end of each step, checked every 25th step against the
-exact distance), the time per step (median, p99, p99.9, worst; also without the distance
+exact distance; counted: steps beyond 0.1 mm by the field, exact checks beyond it), the solver's
+fallbacks per 10,000 steps, the time per step (median, p99, p99.9, worst; also without the distance
 field's bricks built on first read inside the step), Newton iterations per step
 (median, p99, max) and the hard stretches (at least 60 iterations per step for at least 5 steps
 in a row: where each starts, so that it can be replayed), the geometry time per arch, and each
@@ -42,6 +43,8 @@ PENETRATION_LIMIT_MM = 0.1
 EXACT_CHECK_EVERY = 25
 HARD_ITERATIONS = 60  # a hard stretch: at least this many Newton iterations per step ...
 HARD_STEPS = 5        # ... for at least this many steps in a row
+# The solver's fallbacks, counted over the run (the step() statistics of these names).
+FALLBACKS = ("bisections", "damped_substeps", "held_substeps", "patient_substeps")
 
 
 def rss_mb() -> float:
@@ -71,7 +74,9 @@ def soak_arch(task):
 
     out = {"index": index, "pid": os.getpid(), "step_s": [], "build_s": [], "iterations": [], "hard": [],
            "sim_error_cases": [], "episodes": 0, "sim_errors": 0, "errors": [],
-           "worst_gap_mm": 0.0, "worst_exact_gap_mm": 0.0, "geometry_s": 0.0, "arch": ""}
+           "worst_gap_mm": 0.0, "worst_exact_gap_mm": 0.0, "geometry_s": 0.0, "arch": "",
+           "penetrating_steps": 0, "penetrating_checks": 0, "exact_checks": 0,
+           "fallbacks": dict.fromkeys(FALLBACKS, 0)}
     rng = arch_generator(seed, index)
     try:
         t0 = time.perf_counter()
@@ -112,6 +117,8 @@ def soak_arch(task):
             out["step_s"].append(time.perf_counter() - t)
             out["build_s"].append(field.stats["lazy_build_seconds"] - built)
             out["iterations"].append(stats["newton_iterations"])
+            for name in FALLBACKS:
+                out["fallbacks"][name] += stats[name]
             done += 1
             run = run + 1 if stats["newton_iterations"] >= HARD_ITERATIONS else 0
             if run == HARD_STEPS:  # where it starts: (arch index, episode, step) reproduce it
@@ -120,6 +127,7 @@ def soak_arch(task):
             c = sim.contacts()
             if len(c["gap"]):
                 out["worst_gap_mm"] = min(out["worst_gap_mm"], float(c["gap"].min()))
+                out["penetrating_steps"] += int(c["gap"].min() < -PENETRATION_LIMIT_MM)
                 if done % EXACT_CHECK_EVERY == 0:
                     # The point's radius is what the field's distance exceeds the gap by; the exact
                     # distance minus it is the gap on the mesh itself.
@@ -128,6 +136,8 @@ def soak_arch(task):
                     phi_exact = field.sample_tree(pts)[0] / MM  # exact (tested against FCL)
                     exact_gap = phi_exact - (phi_field - c["gap"])
                     out["worst_exact_gap_mm"] = min(out["worst_exact_gap_mm"], float(exact_gap.min()))
+                    out["exact_checks"] += 1
+                    out["penetrating_checks"] += int(exact_gap.min() < -PENETRATION_LIMIT_MM)
     out["rss_mb"] = rss_mb()
     return out
 
@@ -148,7 +158,8 @@ def main():
     per_arch = [args.steps // args.arches + (1 if i < args.steps % args.arches else 0) for i in range(args.arches)]
     tasks = [(i, args.seed, per_arch[i], args.episode_steps) for i in range(args.arches)]
     step_s, build_s, iterations, errors, geometry_s, rss, hard, sim_cases = [], [], [], [], [], {}, [], []
-    episodes = sim_errors = 0
+    episodes = sim_errors = penetrating_steps = penetrating_checks = exact_checks = 0
+    fallbacks = dict.fromkeys(FALLBACKS, 0)
     worst_gap = worst_exact = 0.0
     t0 = time.perf_counter()
     ctx = mp.get_context("spawn")  # workers start clean (no inherited torch or thread state)
@@ -165,6 +176,11 @@ def main():
             geometry_s.append(r["geometry_s"])
             worst_gap = min(worst_gap, r["worst_gap_mm"])
             worst_exact = min(worst_exact, r["worst_exact_gap_mm"])
+            penetrating_steps += r["penetrating_steps"]
+            penetrating_checks += r["penetrating_checks"]
+            exact_checks += r["exact_checks"]
+            for name in FALLBACKS:
+                fallbacks[name] += r["fallbacks"].get(name, 0)
             rss.setdefault(r["pid"], []).append(r["rss_mb"])
             if (k + 1) % max(1, args.arches // 50) == 0 or k + 1 == args.arches:
                 el = time.perf_counter() - t0
@@ -193,7 +209,11 @@ def main():
         "sim_errors_per_10k_episodes": round(1e4 * sim_errors / max(1, episodes), 2),
         "sim_error_cases": sorted(sim_cases, key=lambda c: c["arch_index"]),
         "worst_gap_mm": round(worst_gap, 4), "worst_exact_gap_mm": round(worst_exact, 4),
-        "penetrations_beyond_0.1mm": int(worst_gap < -PENETRATION_LIMIT_MM or worst_exact < -PENETRATION_LIMIT_MM),
+        # steps with a contact beyond the limit by the field, and exact checks beyond it
+        "penetrations_beyond_0.1mm": penetrating_steps + penetrating_checks,
+        "penetrating_steps_by_field": penetrating_steps,
+        "penetrating_exact_checks": penetrating_checks, "exact_checks": exact_checks,
+        "fallbacks_per_10k_steps": {name: round(1e4 * n / max(1, len(st)), 2) for name, n in fallbacks.items()},
         "step_ms": tail(st),
         "step_ms_without_field_builds": tail(net),
         "field_build_s_per_arch": round(float(np.sum(build_s)) / args.arches, 3),
