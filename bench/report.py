@@ -72,9 +72,6 @@ def soak(d: dict) -> list[str]:
     if "exact_checks" in d:
         lines.insert(-1, f"| penetrations beyond 0.1 mm: steps by the field / exact checks | "
                          f"{d['penetrating_steps_by_field']} / {d['penetrating_exact_checks']} of {d['exact_checks']:,} |")
-    if "fallbacks_per_10k_steps" in d:
-        fb = d["fallbacks_per_10k_steps"]
-        lines.append("| fallbacks per 10,000 steps: " + " / ".join(fb) + " | " + " / ".join(str(v) for v in fb.values()) + " |")
     if "step_ms_without_field_builds" in d:
         sb = d["step_ms_without_field_builds"]
         lines.append(f"| the same without first-read brick builds | {sb['median']} / {sb['p99']} / {sb['p99.9']} / "
@@ -86,6 +83,9 @@ def soak(d: dict) -> list[str]:
     if "hard_stretches" in d:
         lines.append(f"| hard stretches (>= 60 Newton iterations per step for >= 5 steps) | {d['hard_stretches']} "
                      f"({d['hard_stretches_per_10k_episodes']} per 10,000 episodes) |")
+    if "fallbacks_per_10k_steps" in d:
+        fb = d["fallbacks_per_10k_steps"]
+        lines.append("| fallbacks per 10,000 steps: " + " / ".join(fb) + " | " + " / ".join(str(v) for v in fb.values()) + " |")
     lines += [f"| Newton iterations per step median / p99 / max | {it['median']:.0f} / {it['p99']:.0f} / {it['max']} |",
               f"| geometry per arch median / max | {d['geometry_s_per_arch']['median']} / "
               f"{d['geometry_s_per_arch']['max']} s |"]
