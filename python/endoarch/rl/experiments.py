@@ -667,14 +667,20 @@ class Experiment:
 
         fig, ax = plt.subplots(figsize=(9.0, 4.4))
         colors = {"lstm": "C0", "ff": "C1", "none": "C2"}
+        # Embedders side by side at each x (a few percent apart), so that equal results and their
+        # interval bars stay apart.
+        dodge = {"lstm": -1, "ff": 1, "none": 0}
         for emb in [e for e in EMBEDDERS if any(r["embedder"] == e for r in rows)]:
             color = colors[emb]
             pts = sorted((r for r in rows if r["embedder"] == emb and r["value"] != ""), key=lambda r: r["value"])
             if pts:
-                x = [r["value"] for r in pts]
-                ax.plot(x, [100 * r["success"] for r in pts], "o-", color=color, label=f"{emb}")
-                ax.fill_between(x, [100 * r["ci95_lo"] for r in pts], [100 * r["ci95_hi"] for r in pts],
-                                color=color, alpha=0.2, lw=0)
+                x = [r["value"] * 1.04 ** dodge[emb] if self.spec.log_x else r["value"] + 0.8 * dodge[emb]
+                     for r in pts]
+                y = [100 * r["success"] for r in pts]
+                lo, hi = [100 * r["ci95_lo"] for r in pts], [100 * r["ci95_hi"] for r in pts]
+                ax.errorbar(x, y, yerr=[[v - a for v, a in zip(y, lo)], [b - v for v, b in zip(y, hi)]], fmt="o-",
+                            color=color, capsize=3, label=f"{emb} (95% interval)")
+                ax.fill_between(x, lo, hi, color=color, alpha=0.15, lw=0)
             for r in rows:
                 if r["embedder"] == emb and r["baseline"]:
                     what = "random seed" if r["value"] == "" else "full range"
