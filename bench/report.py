@@ -92,6 +92,9 @@ def soak(d: dict) -> list[str]:
     for k, w in enumerate(d["rss_mb_per_worker"]):
         lines.append(f"| worker {k} resident memory: first / last tenth of its {w['arches']} arches, max | "
                      f"{w['first_tenth_mean']} / {w['last_tenth_mean']} MB, {w['max']} MB |")
+    for k, w in enumerate(d.get("trimmed_rss_mb_per_worker", [])):
+        lines.append(f"| the same after malloc_trim, worker {k} | "
+                     f"{w['first_tenth_mean']} / {w['last_tenth_mean']} MB, {w['max']} MB |")
     return lines
 
 

@@ -18,7 +18,8 @@ fallbacks per 10,000 steps, the time per step (median, p99, p99.9, worst; also w
 field's bricks built on first read inside the step), Newton iterations per step
 (median, p99, max) and the hard stretches (at least 60 iterations per step for at least 5 steps
 in a row: where each starts, so that it can be replayed), the geometry time per arch, and each
-worker's resident memory over the run.
+worker's resident memory over the run (as it is, and after malloc_trim: the heap keeps freed
+pages of earlier arches, so only the second shows a leak).
 Progress goes to stderr; ends with one JSON line of the figures, also written to --out with
 the commit and machine. Never fails on its figures.
 """
@@ -26,6 +27,7 @@ the commit and machine. Never fails on its figures.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import multiprocessing as mp
 import os
@@ -45,6 +47,16 @@ HARD_ITERATIONS = 60  # a hard stretch: at least this many Newton iterations per
 HARD_STEPS = 5        # ... for at least this many steps in a row
 # The solver's fallbacks, counted over the run (the step() statistics of these names).
 FALLBACKS = ("bisections", "damped_substeps", "held_substeps", "patient_substeps")
+
+
+def trimmed_rss_mb() -> float:
+    """Resident memory after handing the allocator's free pages back (glibc's malloc_trim), so
+    that a real leak shows apart from the heap's high-water mark; the plain figure elsewhere."""
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+    return rss_mb()
 
 
 def rss_mb() -> float:
@@ -139,6 +151,7 @@ def soak_arch(task):
                     out["exact_checks"] += 1
                     out["penetrating_checks"] += int(exact_gap.min() < -PENETRATION_LIMIT_MM)
     out["rss_mb"] = rss_mb()
+    out["trimmed_rss_mb"] = trimmed_rss_mb()
     return out
 
 
@@ -158,6 +171,7 @@ def main():
     per_arch = [args.steps // args.arches + (1 if i < args.steps % args.arches else 0) for i in range(args.arches)]
     tasks = [(i, args.seed, per_arch[i], args.episode_steps) for i in range(args.arches)]
     step_s, build_s, iterations, errors, geometry_s, rss, hard, sim_cases = [], [], [], [], [], {}, [], []
+    trimmed = {}
     episodes = sim_errors = penetrating_steps = penetrating_checks = exact_checks = 0
     fallbacks = dict.fromkeys(FALLBACKS, 0)
     worst_gap = worst_exact = 0.0
@@ -182,6 +196,8 @@ def main():
             for name in FALLBACKS:
                 fallbacks[name] += r["fallbacks"].get(name, 0)
             rss.setdefault(r["pid"], []).append(r["rss_mb"])
+            if "trimmed_rss_mb" in r:
+                trimmed.setdefault(r["pid"], []).append(r["trimmed_rss_mb"])
             if (k + 1) % max(1, args.arches // 50) == 0 or k + 1 == args.arches:
                 el = time.perf_counter() - t0
                 print(f"[soak] {k + 1}/{args.arches} arches, {len(step_s)} steps, {episodes} episodes, "
@@ -224,6 +240,7 @@ def main():
         "geometry_s_per_arch": {"median": round(float(np.median(geometry_s)), 3),
                                 "max": round(float(np.max(geometry_s)), 3)},
         "rss_mb_per_worker": [memory(series) for series in rss.values()],
+        "trimmed_rss_mb_per_worker": [memory(series) for series in trimmed.values()],
     }
     out = write_result("soak", figures, args.out)
     print(json.dumps(figures))
