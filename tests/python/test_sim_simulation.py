@@ -102,7 +102,6 @@ def test_same_inputs_give_bitwise_the_same_outputs(arch_vessel):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
-
 @pytest.mark.parametrize("first_episode_steps", [2, 5])
 def test_an_episode_after_reset_steps_as_in_a_new_simulation(arch_vessel, first_episode_steps):
     # The first episode ends at a depth that the second one's insertion passes between two

@@ -129,7 +129,7 @@ class Simulation:
         retries of Hessians shifted to be positive definite), ``regularisations``,
         ``backtracks``, ``bisections`` (substeps retried shorter), ``damped_substeps`` (snap
         damping), ``stalled_substeps`` / ``held_substeps`` (insertion force limit, hold when
-        stuck), ``multiplier_updates`` (re-solves after raising the multipliers of contacts the
+        stuck), ``patient_substeps`` (the patient last try), ``multiplier_updates`` (re-solves after raising the multipliers of contacts the
         penalty pressed in), ``contact_follows`` (Newton iterations after which points that slid
         far along the wall were re-linearised), and ``seconds_assembly``, ``seconds_factor``,
         ``seconds_solve``, ``seconds_contact_detection`` (wall queries and expansions),
