@@ -610,10 +610,32 @@ class FaceList {
     pad();
   }
 
+  // pass = the indices i with lb[i] < thr, in order (lb: as lower_bounds left it for this list).
+  // Branch-free per group of 4: a scalar compare-and-append mispredicts on every other face.
+  void below(const std::vector<float>& lb, float thr, std::vector<int>& pass) const {
+    pass.resize(static_cast<std::size_t>(cap_));
+    int m = 0;
+#if defined(__SSE2__)
+    const __m128 vthr = _mm_set1_ps(thr);
+    for (int i = 0; i < cap_; i += 4) {  // padding entries never pass
+      int mask = _mm_movemask_ps(_mm_cmplt_ps(_mm_loadu_ps(lb.data() + i), vthr));
+      while (mask) {
+        pass[static_cast<std::size_t>(m++)] = i + __builtin_ctz(static_cast<unsigned>(mask));
+        mask &= mask - 1;
+      }
+    }
+#else
+    for (int i = 0; i < n_; ++i)
+      if (lb[static_cast<std::size_t>(i)] < thr) pass[static_cast<std::size_t>(m++)] = i;
+#endif
+    pass.resize(static_cast<std::size_t>(m));
+  }
+
   // lb[i] = squared lower bound of the distance from local point q to face i; `pass` gets the
   // indices with lb[i] < thr (the only ones a scan with that threshold must test).
   void lower_bounds(const float q[3], float thr, std::vector<float>& lb, std::vector<int>& pass) const {
-    pass.clear();
+    pass.resize(static_cast<std::size_t>(cap_));
+    int m = 0;
     lb.resize(static_cast<std::size_t>(cap_));
     float* out = lb.data();
     const float* c[kComp];
@@ -636,7 +658,7 @@ class FaceList {
       // Most groups have no face below the threshold: one movemask skips them.
       int mask = _mm_movemask_ps(_mm_cmplt_ps(v, vthr));
       while (mask) {
-        pass.push_back(i + __builtin_ctz(static_cast<unsigned>(mask)));
+        pass[static_cast<std::size_t>(m++)] = i + __builtin_ctz(static_cast<unsigned>(mask));
         mask &= mask - 1;
       }
     }
@@ -646,9 +668,10 @@ class FaceList {
       for (int k = 0; k < kPlanes; ++k) d[k] = q[0] * c[4 * k][i] + q[1] * c[4 * k + 1][i] + q[2] * c[4 * k + 2][i] - c[4 * k + 3][i];
       const float e = std::max(std::max(d[1], d[2]), std::max(d[3], 0.0f));
       out[i] = d[0] * d[0] + e * e;
-      if (out[i] < thr) pass.push_back(i);
+      if (out[i] < thr) pass[static_cast<std::size_t>(m++)] = i;
     }
 #endif
+    pass.resize(static_cast<std::size_t>(m));
   }
 
  private:
@@ -803,10 +826,7 @@ class BrickFiller {
     const double keep = std::min(bound_, std::abs(v) + r) + r;
     if (parent) {
       // lb_ still holds the bounds from c (scan_nearest computed them for this list).
-      const float thr = reject_threshold(keep * keep);
-      pass_.clear();
-      for (int i = 0; i < parent->size(); ++i)
-        if (lb_[static_cast<std::size_t>(i)] < thr) pass_.push_back(i);
+      parent->below(lb_, reject_threshold(keep * keep), pass_);
       child->select(*parent, pass_);
     } else {
       // Brick level: gather from the tree with boxes (conservative), then disks.
