@@ -82,4 +82,7 @@ if(ENDOARCH_BUILD_TESTS)
     add_test(NAME SimdKernels.WithoutIsa${isa} COMMAND test_element --gtest_filter=Element.Batch*)
     set_tests_properties(SimdKernels.WithoutIsa${isa} PROPERTIES ENVIRONMENT ENDOARCH_NO_${isa}=1)
   endforeach()
+  # the distance field's candidate bounds without AVX (its SSE loop): exact nodes all the same
+  add_test(NAME SimdKernels.VesselSdfWithoutIsaAVX COMMAND test_vessel --gtest_filter=VesselSdf.*)
+  set_tests_properties(SimdKernels.VesselSdfWithoutIsaAVX PROPERTIES ENVIRONMENT ENDOARCH_NO_AVX=1)
 endif()

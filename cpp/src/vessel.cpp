@@ -21,8 +21,13 @@
 #include <thread>
 #include <utility>
 
+#include "simd.hpp"
+
 #if defined(__SSE2__)
 #include <emmintrin.h>
+#endif
+#if ENDOARCH_AVX_DISPATCH
+#include <immintrin.h>
 #endif
 
 namespace endoarch {
@@ -565,6 +570,40 @@ class TriangleTree {
   std::vector<Node> nodes_;
 };
 
+#if ENDOARCH_AVX_DISPATCH
+namespace {
+// FaceList::lower_bounds 8 faces at a time for i in [0, cap rounded down to 8): the same float
+// operations per lane in the same order as the SSE loop (no FMA), so the same bounds and passes.
+// Returns where it stopped; the caller's 4-wide loop does the rest.
+ENDOARCH_AVX int lower_bounds_avx(const float* const* c, int cap, const float q[3], float thr, float* out, int* pass,
+                                  int& m) {
+  const __m256 qx = _mm256_set1_ps(q[0]), qy = _mm256_set1_ps(q[1]), qz = _mm256_set1_ps(q[2]),
+               zero = _mm256_setzero_ps(), vthr = _mm256_set1_ps(thr);
+  // (a macro: a lambda would not carry the function's target)
+#define ENDOARCH_PLANE_DIST(k, i)                                                                     \
+  _mm256_sub_ps(_mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(qx, _mm256_loadu_ps(c[4 * (k)] + (i))),     \
+                                            _mm256_mul_ps(qy, _mm256_loadu_ps(c[4 * (k) + 1] + (i)))), \
+                              _mm256_mul_ps(qz, _mm256_loadu_ps(c[4 * (k) + 2] + (i)))),              \
+                _mm256_loadu_ps(c[4 * (k) + 3] + (i)))
+  int i = 0;
+  for (; i + 8 <= cap; i += 8) {
+    const __m256 s = ENDOARCH_PLANE_DIST(0, i);
+    const __m256 e = _mm256_max_ps(_mm256_max_ps(ENDOARCH_PLANE_DIST(1, i), ENDOARCH_PLANE_DIST(2, i)),
+                                   _mm256_max_ps(ENDOARCH_PLANE_DIST(3, i), zero));
+    const __m256 v = _mm256_add_ps(_mm256_mul_ps(s, s), _mm256_mul_ps(e, e));
+    _mm256_storeu_ps(out + i, v);
+    int mask = _mm256_movemask_ps(_mm256_cmp_ps(v, vthr, _CMP_LT_OS));
+    while (mask) {
+      pass[m++] = i + __builtin_ctz(static_cast<unsigned>(mask));
+      mask &= mask - 1;
+    }
+  }
+#undef ENDOARCH_PLANE_DIST
+  return i;
+}
+}  // namespace
+#endif
+
 // Candidate faces of a block for the per-node scans, structure-of-arrays in float and in
 // coordinates relative to the brick corner (|x| of a few mm, so float keeps ~1e-9 m). A face is
 // the intersection of its plane with three in-plane half-planes (its edges), so
@@ -650,7 +689,11 @@ class FaceList {
                                    _mm_mul_ps(qz, _mm_loadu_ps(c[4 * k + 2] + i))),
                         _mm_loadu_ps(c[4 * k + 3] + i));
     };
-    for (int i = 0; i < cap_; i += 4) {
+    int start = 0;
+#if ENDOARCH_AVX_DISPATCH
+    if (cpu_has_avx()) start = lower_bounds_avx(c, cap_, q, thr, out, pass.data(), m);
+#endif
+    for (int i = start; i < cap_; i += 4) {
       const __m128 s = dist(0, i);
       const __m128 e = _mm_max_ps(_mm_max_ps(dist(1, i), dist(2, i)), _mm_max_ps(dist(3, i), zero));
       const __m128 v = _mm_add_ps(_mm_mul_ps(s, s), _mm_mul_ps(e, e));
