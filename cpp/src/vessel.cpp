@@ -796,15 +796,15 @@ void run_workers(int threads, F&& fn) {
 constexpr int kBrick = 8, kBrickNodes = kBrick + 1, kBrickSize = kBrickNodes * kBrickNodes * kBrickNodes;
 const float kNoSign = std::numeric_limits<float>::quiet_NaN();
 
-// The node values of one brick (step 3a of the build), hierarchically: the brick's node box, its
-// sub-blocks (node index ranges [0,4), [4,8), [8,9) per axis), then halves of those down to 2^3
-// nodes. For each block with centre c and half diagonal r, every node p in it has
+// The node values of one brick (step 3a of the build), hierarchically: the brick's node box, then
+// its sub-blocks (node index ranges [0,4), [4,8), [8,9) per axis). For each block with centre c
+// and half diagonal r, every node p in it has
 // |phi(p) - phi(c)| <= r, so
 // - if phi(c) is beyond a clamp distance + r, the whole block is clamped on that side (or, with
 //   no face within bound + r, marked kNoSign for resolve_signs): no per-node search;
 // - otherwise a face nearest to one of its nodes within `bound` is closer than
 //   min(bound, |phi(c)| + r) + r to c, which narrows the parent's candidate list.
-// The leaves' nodes scan their short lists, seeded with the previous node's face.
+// The sub-blocks' nodes scan their short lists, seeded with the previous node's face.
 class BrickFiller {
  public:
   BrickFiller(const TriangleTree& tree, const VesselMesh& mesh, double h, float clamp_in, float clamp_out)
@@ -828,7 +828,7 @@ class BrickFiller {
           const int layer = (si == 2 ? 1 : 0) | (sj == 2 ? 2 : 0) | (sk == 2 ? 4 : 0);
           if (!compute_layer[layer]) continue;
           const int lo[3] = {kLo[si], kLo[sj], kLo[sk]}, hi[3] = {kHi[si], kHi[sj], kHi[sk]};
-          refine(lo, hi, 1);
+          sub_block(lo, hi);
         }
   }
 
@@ -910,28 +910,12 @@ class BrickFiller {
           else out_[n] = static_cast<float>(v);
         }
   }
-  // Halves [lo, hi) per axis down to 2 nodes, classifying and narrowing at each level.
-  void refine(const int* lo, const int* hi, int level) {
-    if (classify(lo, hi, &lists_[level - 1], &lists_[level])) return;
-    const bool split = level < 3 && (hi[0] - lo[0] > 2 || hi[1] - lo[1] > 2 || hi[2] - lo[2] > 2);
-    if (!split) {
-      nodes(lo, hi, lists_[level]);
-      return;
-    }
-    int mid[3];
-    for (int a = 0; a < 3; ++a) mid[a] = hi[a] - lo[a] > 2 ? (lo[a] + hi[a]) / 2 : hi[a];
-    for (int s = 0; s < 8; ++s) {
-      int l[3], u[3];
-      bool empty = false;
-      for (int a = 0; a < 3; ++a) {
-        const bool upper = (s >> a) & 1;
-        l[a] = upper ? mid[a] : lo[a];
-        u[a] = upper ? hi[a] : mid[a];
-        empty = empty || l[a] >= u[a];
-      }
-      // refine() overwrites lists_[level + 1..] only, so this level's list stays intact.
-      if (!empty) refine(l, u, level + 1);
-    }
+  // One sub-block: culled or narrowed from the brick's list, then its nodes. (Narrowing again
+  // for halves of it costs more than the shorter lists save: one more scan at each half's
+  // centre and a copy of the passing candidates, for 8 nodes or fewer.)
+  void sub_block(const int* lo, const int* hi) {
+    if (classify(lo, hi, &lists_[0], &lists_[1])) return;
+    nodes(lo, hi, lists_[1]);
   }
 
   const TriangleTree& tree_;
@@ -940,7 +924,7 @@ class BrickFiller {
   const float clamp_in_, clamp_out_;
   const double bound_;
   std::vector<int> gathered_;
-  FaceList lists_[4];  // candidates per level (0: the whole brick)
+  FaceList lists_[2];  // candidates of the whole brick, of the current sub-block
   std::vector<float> lb_;
   std::vector<int> pass_;
   float* out_ = nullptr;
