@@ -101,7 +101,6 @@ Simulation::Simulation(const WireSpec& wire, std::shared_ptr<const Wall> wall, c
   start_state_ = rod_.state();
   control_backup_ = start_state_;
   substep_backup_.assign(options_.max_bisections + 1, start_state_);
-  iteration_limit_ = options_.newton.max_iterations;
   reset();
 }
 
@@ -212,7 +211,7 @@ StepStats Simulation::step(double translation_speed, double rotation_speed, doub
   rod_.forget_regularisation();    // a control step depends on its start state only (snapshots)
   const double length0 = inserted_length_, rotation0 = rotation_;
   StepStats stats;
-  iteration_limit_ = options_.newton.max_iterations;  // (also after an exception in the last try)
+  iteration_limit_ = options_.newton.max_iterations;  // each step starts with it, even after an exception in a last try
   for (int k = 0; k < options_.substeps; ++k) {
     SolveReport last;
     // Once the insertion force limit (or a hold, below) has stopped the advance, the rest of this

@@ -570,6 +570,16 @@ class TriangleTree {
   std::vector<Node> nodes_;
 };
 
+namespace {
+// Appends base + k for every set bit k of a compare mask to out[m...] (the passing lanes, in order).
+inline void append_lanes(int mask, int base, int* out, int& m) {
+  while (mask) {
+    out[m++] = base + __builtin_ctz(static_cast<unsigned>(mask));
+    mask &= mask - 1;
+  }
+}
+}  // namespace
+
 #if ENDOARCH_AVX_DISPATCH
 namespace {
 // FaceList::lower_bounds 8 faces at a time for i in [0, cap rounded down to 8): the same float
@@ -592,11 +602,7 @@ ENDOARCH_AVX int lower_bounds_avx(const float* const* c, int cap, const float q[
                                    _mm256_max_ps(ENDOARCH_PLANE_DIST(3, i), zero));
     const __m256 v = _mm256_add_ps(_mm256_mul_ps(s, s), _mm256_mul_ps(e, e));
     _mm256_storeu_ps(out + i, v);
-    int mask = _mm256_movemask_ps(_mm256_cmp_ps(v, vthr, _CMP_LT_OS));
-    while (mask) {
-      pass[m++] = i + __builtin_ctz(static_cast<unsigned>(mask));
-      mask &= mask - 1;
-    }
+    append_lanes(_mm256_movemask_ps(_mm256_cmp_ps(v, vthr, _CMP_LT_OS)), i, pass, m);
   }
 #undef ENDOARCH_PLANE_DIST
   return i;
@@ -656,13 +662,8 @@ class FaceList {
     int m = 0;
 #if defined(__SSE2__)
     const __m128 vthr = _mm_set1_ps(thr);
-    for (int i = 0; i < cap_; i += 4) {  // padding entries never pass
-      int mask = _mm_movemask_ps(_mm_cmplt_ps(_mm_loadu_ps(lb.data() + i), vthr));
-      while (mask) {
-        pass[static_cast<std::size_t>(m++)] = i + __builtin_ctz(static_cast<unsigned>(mask));
-        mask &= mask - 1;
-      }
-    }
+    for (int i = 0; i < cap_; i += 4)  // padding entries never pass
+      append_lanes(_mm_movemask_ps(_mm_cmplt_ps(_mm_loadu_ps(lb.data() + i), vthr)), i, pass.data(), m);
 #else
     for (int i = 0; i < n_; ++i)
       if (lb[static_cast<std::size_t>(i)] < thr) pass[static_cast<std::size_t>(m++)] = i;
@@ -699,11 +700,7 @@ class FaceList {
       const __m128 v = _mm_add_ps(_mm_mul_ps(s, s), _mm_mul_ps(e, e));
       _mm_storeu_ps(out + i, v);
       // Most groups have no face below the threshold: one movemask skips them.
-      int mask = _mm_movemask_ps(_mm_cmplt_ps(v, vthr));
-      while (mask) {
-        pass[static_cast<std::size_t>(m++)] = i + __builtin_ctz(static_cast<unsigned>(mask));
-        mask &= mask - 1;
-      }
+      append_lanes(_mm_movemask_ps(_mm_cmplt_ps(v, vthr)), i, pass.data(), m);
     }
 #else
     for (int i = 0; i < cap_; ++i) {

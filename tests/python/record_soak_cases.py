@@ -11,10 +11,11 @@ generator and commands, and those options, up to the step, and keeps the snapsho
 case is kept only if the step still fails from the recorded state with those options and passes
 with the defaults.
 
-The trajectories depend on the core as well: the cases replay on the core of commit 4ef2435
-(build it in a git worktree), before contacts were held within 0.07 mm of the distance field.
-With that change most of these steps pass with the older options too; the test checks that each
-still fails without any fallback and passes with the defaults.
+The trajectories depend on the core as well: the cases replay only on the core they were
+recorded with, the last one before contacts were held within 0.07 mm of the distance field
+(check it out in a git worktree and build it there). With that change most of these steps pass
+with the older options too; the test checks that each still fails without any fallback and
+passes with the defaults.
 """
 
 from __future__ import annotations
