@@ -102,6 +102,7 @@ def soak_arch(task):
     except Exception:  # noqa: BLE001 -- the soak counts every failure instead of stopping
         out["errors"].append("geometry: " + traceback.format_exc(limit=3))
         out["rss_mb"] = rss_mb()
+        out["trimmed_rss_mb"] = trimmed_rss_mb()
         return out
 
     done = 0
@@ -194,10 +195,9 @@ def main():
             penetrating_checks += r["penetrating_checks"]
             exact_checks += r["exact_checks"]
             for name in FALLBACKS:
-                fallbacks[name] += r["fallbacks"].get(name, 0)
+                fallbacks[name] += r["fallbacks"][name]
             rss.setdefault(r["pid"], []).append(r["rss_mb"])
-            if "trimmed_rss_mb" in r:
-                trimmed.setdefault(r["pid"], []).append(r["trimmed_rss_mb"])
+            trimmed.setdefault(r["pid"], []).append(r["trimmed_rss_mb"])
             if (k + 1) % max(1, args.arches // 50) == 0 or k + 1 == args.arches:
                 el = time.perf_counter() - t0
                 print(f"[soak] {k + 1}/{args.arches} arches, {len(step_s)} steps, {episodes} episodes, "
