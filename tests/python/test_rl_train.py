@@ -278,3 +278,47 @@ def test_cli_train_eval_plot(tmp_path, capsys):
     assert (tmp_path / "c.png").stat().st_size > 1000
     assert cli_train.main(["bad_key=1"]) == 2
     assert cli_eval.main([str(tmp_path / "missing.pt")]) == 2
+
+
+def test_cli_eval_reports_the_reachable_subset(tmp_path, capsys):
+    """--reachable: the look-ahead expert labels the same episodes within its step limit, and every
+    controller is summarised again over the labelled ones; the summary agrees with the per-episode
+    rows filtered by the labels, and --reachable-from reuses the labels only on the same episodes."""
+    from endoarch.cli import evaluate as cli_eval
+    from endoarch.cli import train as cli_train
+    from endoarch.rl.evaluation import check_reachability
+    assert cli_train.main(["--no-progress", *TINY, f"runs_dir='{tmp_path}'", "name='r'", "total_steps=60",
+                           "eval_every=1000"]) == 0
+    run = tmp_path / "r"
+    out = tmp_path / "eval"
+    assert cli_eval.main([str(run / "best.pt"), "--episodes", "4", "--eval-max-steps", "40", "--reachable",
+                          "--reachable-steps", "60", "--baselines", "forward", "--out", str(out),
+                          "--trajectories", "0"]) == 0
+    assert "look-ahead expert reaches within 60 steps" in capsys.readouterr().out
+    labels = json.loads((out / "reachable.json").read_text())
+    assert len(labels["reached"]) == 4 and labels["max_steps"] == 60
+    assert all(s <= 60 for s, r in zip(labels["steps"], labels["reached"]) if r)
+    assert any(labels["reached"])  # the left subclavian of type I at scale 1 is within its reach
+    report = json.loads((out / "results.json").read_text())
+    sub = report["reachable"]
+    assert sub["episodes"] == sum(labels["reached"])
+    rows = _rows(out / "eval_episodes.csv")
+    for name in ("sac-lstm", "forward"):
+        kept = [r["success"] == "True" for r in rows if r["controller"] == name and labels["reached"][int(r["index"])]]
+        assert sub["results"][name]["episodes"] == len(kept)
+        assert sub["results"][name]["success"] == pytest.approx(sum(kept) / len(kept))
+    assert cli_eval.main([str(run / "last.pt"), "--episodes", "4", "--reachable-from", str(out / "reachable.json"),
+                          "--out", str(tmp_path / "again"), "--trajectories", "0"]) == 0
+    again = json.loads((tmp_path / "again" / "results.json").read_text())["reachable"]
+    assert again["episodes"] == sub["episodes"]
+    capsys.readouterr()
+    assert cli_eval.main([str(run / "best.pt"), "--episodes", "5", "--reachable-from",
+                          str(out / "reachable.json")]) == 2
+    assert "labels 4 episodes, 5 asked for" in capsys.readouterr().err
+    from endoarch.rl import load_policy
+    cfg = load_policy(run / "best.pt").config
+    with pytest.raises(ValueError, match="eval_seed"):
+        check_reachability(labels, cfg.eval_env_kwargs(), 4, eval_seed=cfg.eval_seed + 1, evalset=None)
+    with pytest.raises(ValueError, match="width_scale"):
+        check_reachability(labels, dict(cfg.eval_env_kwargs(), width_scale=[0.9, 1.1]), 4,
+                           eval_seed=cfg.eval_seed, evalset=None)

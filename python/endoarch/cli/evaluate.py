@@ -4,11 +4,17 @@
     endoarch-eval best.pt --evalset evalset.json --baselines random expert lookahead
     endoarch-eval best.pt --episodes 200 --eval-max-steps 450 --out results/
     endoarch-eval best.pt --backend ray --workers 8 --ray-address auto   # spread over a Ray cluster
+    endoarch-eval best.pt --reachable                         # also on the reachable subset
+    endoarch-eval other/best.pt --reachable-from runs/x/reachable.json  # its labels, reused
 
 Prints a results table (overall and per target branch, like the paper's patient result),
 writes ``results.json``, ``eval_episodes.csv`` (one row per episode and controller) and
 ``trajectories.png`` (example tip trajectories in the LAO view, like the paper's Fig. 6) into
-``--out`` (default: the checkpoint's directory). With ``--backend ray`` the episodes are spread
+``--out`` (default: the checkpoint's directory). ``--reachable`` also runs the look-ahead expert
+on the same episodes, cut to 143 control steps (19 s, the paper's limit for its manual
+reachability check), and reports every controller again on the episodes it reached; the labels
+go to ``reachable.json``, which ``--reachable-from`` reuses for other checkpoints evaluated on the
+same episodes (it refuses labels made on others). With ``--backend ray`` the episodes are spread
 over Ray actors (``pip install 'endoarch[ray]'``); every episode is deterministic, so the
 results are those of the serial run.
 """
@@ -61,10 +67,24 @@ def main(argv=None) -> int:
     p.add_argument("--ray-address", default=None,
                    help="the Ray cluster with --backend ray: unset starts a local Ray; 'auto' joins the "
                         "cluster `ray start` joined here; ray://HOST:PORT or HOST:PORT a remote one")
+    p.add_argument("--reachable", action="store_true",
+                   help="also report on the episodes the look-ahead expert reaches within --reachable-steps "
+                        "(about 1 s per episode; labels written to reachable.json)")
+    p.add_argument("--reachable-steps", type=int, default=143,
+                   help="the reachability limit in control steps (default 143 = 19 s, the paper's)")
+    p.add_argument("--reachable-from", default=None, metavar="JSON",
+                   help="reachability labels of an earlier --reachable run on the same episodes")
     args = p.parse_args(argv)
+    if args.reachable and args.reachable_from:
+        print("endoarch-eval: error: --reachable and --reachable-from exclude each other", file=sys.stderr)
+        return 2
+    if args.reachable_steps < 1:
+        print(f"endoarch-eval: error: --reachable-steps must be >= 1, got {args.reachable_steps}", file=sys.stderr)
+        return 2
 
     from endoarch.rl import load_policy
-    from endoarch.rl.evaluation import ForwardController, RandomController, evaluate, format_table
+    from endoarch.rl.evaluation import (ForwardController, RandomController, check_reachability, evaluate,
+                                        format_table, reachability, subset_summary)
     from endoarch.rl.plots import plot_trajectories
 
     ckpt = Path(args.checkpoint)
@@ -83,6 +103,14 @@ def main(argv=None) -> int:
             n = len(EvalSet.load(args.evalset))
         else:
             n = cfg.eval_episodes
+    labels = None
+    if args.reachable_from:
+        try:
+            labels = json.loads(Path(args.reachable_from).read_text())
+            check_reachability(labels, env_kwargs, n, eval_seed=cfg.eval_seed, evalset=args.evalset)
+        except (OSError, ValueError) as e:
+            print(f"endoarch-eval: error: {args.reachable_from}: {e}", file=sys.stderr)
+            return 2
     out = Path(args.out) if args.out else (ckpt if ckpt.is_dir() else ckpt.parent)
     out.mkdir(parents=True, exist_ok=True)
     backend = None
@@ -109,8 +137,15 @@ def main(argv=None) -> int:
         controllers["expert"] = _expert_factory()
     if "lookahead" in args.baselines:
         controllers["lookahead"] = _expert_factory("LookaheadExpert")
-    results, examples, rows = {}, None, []
+    results, examples, rows, by_controller = {}, None, [], {}
     try:
+        if args.reachable:
+            bar = tqdm(total=n, desc="reachability", unit="ep")
+            labels = reachability(env_kwargs, n, eval_seed=cfg.eval_seed, evalset=args.evalset,
+                                  max_steps=args.reachable_steps, progress=lambda i, k: bar.update(1),
+                                  backend=backend)
+            bar.close()
+            (out / "reachable.json").write_text(json.dumps(labels))
         for name, factory in controllers.items():
             bar = tqdm(total=n, desc=name, unit="ep")
             # trajectories of the first episodes only: those the PNG shows
@@ -119,6 +154,7 @@ def main(argv=None) -> int:
                                         progress=lambda i, k: bar.update(1), backend=backend)
             bar.close()
             results[name] = summary
+            by_controller[name] = records
             rows += [{"controller": name, **{k: v for k, v in r.items() if k in EPISODE_COLUMNS}} for r in records]
             if examples is None:
                 examples = records
@@ -126,8 +162,16 @@ def main(argv=None) -> int:
         if backend is not None:
             backend.close()
     print(format_table(results))
-    (out / "results.json").write_text(json.dumps({"checkpoint": str(ckpt), "evalset": args.evalset,
-                                                  "episodes": n, "results": results}, indent=2))
+    report = {"checkpoint": str(ckpt), "evalset": args.evalset, "episodes": n, "results": results}
+    if labels is not None:
+        subset = {name: subset_summary(records, labels) for name, records in by_controller.items()}
+        kept = sum(labels["reached"][:n])
+        report["reachable"] = {"episodes": kept, "fraction": kept / n if n else float("nan"),
+                               "max_steps": labels["max_steps"], "selector": labels["selector"],
+                               "labels": args.reachable_from or str(out / "reachable.json"), "results": subset}
+        print(f"\non the {kept} of {n} episodes the look-ahead expert reaches within {labels['max_steps']} steps:")
+        print(format_table(subset))
+    (out / "results.json").write_text(json.dumps(report, indent=2))
     with open(out / "eval_episodes.csv", "w", newline="") as f:  # floats as repr: they read back exactly
         writer = csv.DictWriter(f, fieldnames=["controller", *EPISODE_COLUMNS])
         writer.writeheader()

@@ -193,6 +193,74 @@ def format_table(results: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+# ---------------------------------------------------------------------- the reachable subset
+
+#: The paper's reachability limit: a combination counts as reachable when it can be navigated
+#: within 19 s, 143 control steps at 7.5 Hz.
+REACHABLE_STEPS = 143
+REACHABILITY_FORMAT = "endoarch-reachability"
+
+
+def _env_key(env_kwargs: dict) -> dict:
+    """The episode-defining part of the eval env's keywords (its length is the label's own)."""
+    from endoarch.envs.evalset import _plain
+    return _plain({k: v for k, v in sorted(env_kwargs.items()) if k != "max_episode_steps"})
+
+
+def reachability(env_kwargs: dict, n: int, *, eval_seed: int = 1_000_000, evalset: str | None = None,
+                 max_steps: int = REACHABLE_STEPS, progress=None, backend=None) -> dict:
+    """Which of the ``n`` fixed episodes the look-ahead expert reaches within ``max_steps``.
+
+    The same episodes as :func:`evaluate` with the same arguments (geometry, target and start
+    rotation depend only on the index), each run by :class:`endoarch.control.LookaheadExpert` in
+    an env cut to ``max_steps``: the automatic stand-in for the paper's manual check. Returns the
+    labels as plain data (``reached``, the expert's ``steps`` per episode) with what they were
+    made on, for :func:`check_reachability` and :func:`subset_summary`; JSON-ready."""
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    from endoarch.control import LookaheadExpert
+    kw = dict(env_kwargs, max_episode_steps=int(max_steps))
+    _, records = evaluate(LookaheadExpert, kw, n, eval_seed=eval_seed, evalset=evalset, progress=progress,
+                          backend=backend)
+    return {"format": REACHABILITY_FORMAT, "selector": "endoarch.control.LookaheadExpert",
+            "max_steps": int(max_steps), "eval_seed": int(eval_seed), "evalset": evalset, "episodes": int(n),
+            "env_kwargs": _env_key(env_kwargs), "reached": [bool(r["success"]) for r in records],
+            "steps": [int(r["steps"]) for r in records],
+            "target_branch": [r["target_branch"] for r in records],
+            "geometry_id": [r["geometry_id"] for r in records]}
+
+
+def check_reachability(labels: dict, env_kwargs: dict, n: int, *, eval_seed: int, evalset: str | None) -> None:
+    """ValueError naming what differs when ``labels`` were not made on these ``n`` episodes."""
+    if not isinstance(labels, dict) or labels.get("format") != REACHABILITY_FORMAT:
+        raise ValueError(f"not a reachability file (format {REACHABILITY_FORMAT!r} expected)")
+    wrong = []
+    if labels.get("eval_seed") != int(eval_seed):
+        wrong.append(f"eval_seed {labels.get('eval_seed')} != {eval_seed}")
+    if labels.get("evalset") != evalset:
+        wrong.append(f"evalset {labels.get('evalset')!r} != {evalset!r}")
+    if int(labels.get("episodes", 0)) < n or len(labels.get("reached", ())) < n:
+        wrong.append(f"it labels {labels.get('episodes')} episodes, {n} asked for")
+    mine = _env_key(env_kwargs)
+    theirs = labels.get("env_kwargs", {})
+    diff = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+    if diff:
+        wrong.append("env keywords differ: " + ", ".join(f"{k} ({theirs.get(k)!r} != {mine.get(k)!r})" for k in diff))
+    if wrong:
+        raise ValueError("the reachability labels were made on other episodes: " + "; ".join(wrong))
+
+
+def subset_summary(records: list[dict], labels: dict) -> dict:
+    """:func:`summarize` over the episodes the labels mark reached (records in index order)."""
+    reached = labels["reached"]
+    for r in records:
+        if r["target_branch"] != labels["target_branch"][r["index"]] or \
+                r["geometry_id"] != labels["geometry_id"][r["index"]]:
+            raise ValueError(f"episode {r['index']}: {r['geometry_id']} / {r['target_branch']} is not the "
+                             f"labelled {labels['geometry_id'][r['index']]} / {labels['target_branch'][r['index']]}")
+    return summarize([r for r in records if reached[r["index"]]])
+
+
 # ---------------------------------------------------------------------- evaluation beside training
 
 def _evaluator_main(cfg, env_kwargs: dict, n: int, eval_seed: int, evalset, cache_size: int,
