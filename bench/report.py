@@ -76,6 +76,11 @@ def soak(d: dict) -> list[str]:
         sb = d["step_ms_without_field_builds"]
         lines.append(f"| the same without first-read brick builds | {sb['median']} / {sb['p99']} / {sb['p99.9']} / "
                      f"{sb['max']} ms |")
+    if "slow_steps" in d:
+        sl = d["slow_steps"]
+        lines.append(f"| first-read brick builds' share of all step time | {100 * d['field_build_share_of_step_time']:.0f}% |")
+        lines.append(f"| steps over {sl['over_ms']:g} ms | {sl['steps']:,} ({sl['per_10k_steps']} per 10,000); "
+                     f"{sl['builds_over_half']:,} of them spent more than half of it building bricks |")
     cases = d.get("sim_error_cases", [])
     if cases:
         fwd = sum(c["forward"] for c in cases)

@@ -15,7 +15,8 @@ counted per 10,000 episodes, each with where it happened and its message), the w
 contact gap the simulator reports at the end of each step, checked every 25th step against the
 exact distance; counted: steps beyond 0.1 mm by the field, exact checks beyond it), the solver's
 fallbacks per 10,000 steps, the time per step (median, p99, p99.9, worst; also without the distance
-field's bricks built on first read inside the step), Newton iterations per step
+field's bricks built on first read inside the step; the builds' share of all step time; the
+steps beyond 20 ms and how many of them spent more than half of it building), Newton iterations per step
 (median, p99, max) and the hard stretches (at least 60 iterations per step for at least 5 steps
 in a row: where each starts, so that it can be replayed), the geometry time per arch, and each
 worker's resident memory over the run (as it is, and after malloc_trim: the heap keeps freed
@@ -47,6 +48,7 @@ HARD_ITERATIONS = 60  # a hard stretch: at least this many Newton iterations per
 HARD_STEPS = 5        # ... for at least this many steps in a row
 # The solver's fallbacks, counted over the run (the step() statistics of these names).
 FALLBACKS = ("bisections", "damped_substeps", "held_substeps", "patient_substeps")
+SLOW_STEP_MS = 20.0  # the step-time target (p99.9): steps beyond it are counted with their cause
 
 
 def trimmed_rss_mb() -> float:
@@ -206,7 +208,9 @@ def main():
     wall = time.perf_counter() - t0
 
     st = np.asarray(step_s) * 1e3
-    net = st - np.asarray(build_s) * 1e3
+    bt = np.asarray(build_s) * 1e3
+    net = st - bt
+    slow = st > SLOW_STEP_MS
 
     def tail(x):
         return {q: round(float(np.percentile(x, p)), 3) for q, p in (("median", 50), ("p99", 99), ("p99.9", 99.9))} | {
@@ -233,6 +237,11 @@ def main():
         "step_ms": tail(st),
         "step_ms_without_field_builds": tail(net),
         "field_build_s_per_arch": round(float(np.sum(build_s)) / args.arches, 3),
+        "field_build_share_of_step_time": round(float(bt.sum() / max(st.sum(), 1e-12)), 3),
+        # the steps beyond the step-time target, and how many of them spent most of it on builds
+        "slow_steps": {"over_ms": SLOW_STEP_MS, "steps": int(slow.sum()),
+                       "per_10k_steps": round(1e4 * float(slow.sum()) / max(1, len(st)), 2),
+                       "builds_over_half": int((slow & (bt > 0.5 * st)).sum())},
         "newton_iterations_per_step": {"median": float(np.median(it)), "p99": float(np.percentile(it, 99)),
                                        "max": int(it.max())},
         "hard_stretches": len(hard), "hard_stretches_per_10k_episodes": round(1e4 * len(hard) / max(1, episodes), 1),
