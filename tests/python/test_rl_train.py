@@ -174,6 +174,19 @@ def test_sim_error_ends_the_episode_and_training_goes_on(tmp_path, monkeypatch):
     assert any("injected" in r["sim_error"] for r in rows)
 
 
+def test_full_fast_presets_change_only_the_learner():
+    """full-fast-* is an ablation of full-*: the same task, reward, evaluation and budget; only the
+    networks, learning rate and update ratio differ (those of the generalisation grids' cells)."""
+    learner = {"embed_dim", "hidden", "lr", "lr_end_factor", "steps_per_update", "max_update_lag", "preset"}
+    for embedder in ("lstm", "ff", "none"):
+        full, fast = preset(f"full-{embedder}").to_dict(), preset(f"full-fast-{embedder}").to_dict()
+        assert {k for k in full if full[k] != fast[k]} == learner
+        assert fast["embedder"] == embedder and fast["total_steps"] == 3_500_000
+        assert (fast["embed_dim"], fast["hidden"], fast["steps_per_update"], fast["max_update_lag"]) == \
+            (64, [128, 128], 4.0, 100)
+        assert preset(f"full-fast-{embedder}").eval_env_kwargs() == preset(f"full-{embedder}").eval_env_kwargs()
+
+
 def test_presets_and_overrides():
     assert {"quick", "paper-lstm", "paper-ff", "paper-none", "cpu-lstm", "cpu-ff", "cpu-none"} <= set(PRESETS)
     assert load_config(None).preset == "quick"

@@ -369,6 +369,16 @@ _FULL = dict(arch_types=["I", "II", "IV", "V", "VI", "VII"], seeds=None, seed_ra
              eval_episodes=200, eval_seed=1_000_000, eval_in_background=True, num_workers=1,
              checkpoint_every=100_000, geometry_change_interval=4, geometry_cache_size=8)
 
+# The full variation with the learner of the generalisation grids (rl/experiments.py): the
+# quick preset's networks (LSTM 64, 2 x 128, lr 1e-3 held constant) and one update per 4
+# exploration steps, exploration waiting for a learner 100 updates behind. The task, reward,
+# evaluation and budget are _FULL's. An ablation of the update ratio and network size: at the
+# paper's 1:20 the full-* runs explored only as fast as their learner updated (5-6 updates/s),
+# while these networks update about 20 times as fast on this machine.
+_FULL_FAST_LEARNER = dict(embed_dim=64, hidden=[128, 128], lr=1e-3, lr_end_factor=1.0, steps_per_update=4.0,
+                          max_update_lag=100)
+_FULL_FAST = dict(_FULL, **_FULL_FAST_LEARNER)
+
 PRESETS: dict[str, dict[str, Any]] = {
     "quick": _QUICK,
     "paper-lstm": dict(_PAPER, embedder="lstm"),
@@ -380,6 +390,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "full-lstm": dict(_FULL, embedder="lstm"),
     "full-ff": dict(_FULL, embedder="ff"),
     "full-none": dict(_FULL, embedder="none"),
+    "full-fast-lstm": dict(_FULL_FAST, embedder="lstm"),
+    "full-fast-ff": dict(_FULL_FAST, embedder="ff"),
+    "full-fast-none": dict(_FULL_FAST, embedder="none"),
 }
 
 
