@@ -5,7 +5,7 @@ six arch types, all seeds, width/height scale 0.7-1.3, diameter scale 0.75) with
 generator and keeps those the privileged expert reaches within --max-steps control steps
 (143 = 19 s at 7.5 Hz; the paper kept 76.3 % of random combinations). The expert: --expert
 lookahead (default; the scripted expert that tries short manoeuvres on the simulation where it
-gets stuck, about 30 s per draw on one core) or scripted (the rules alone, a few seconds).
+gets stuck, 1-5 s per draw on one core) or scripted (the rules alone, under a second).
 Example:
 
     endoarch-evalset --n 1000 --workers 8 --out evalset.json

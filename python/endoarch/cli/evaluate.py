@@ -56,7 +56,7 @@ def main(argv=None) -> int:
                    help="also evaluate these controllers on the same episodes (forward: full insertion "
                         "speed without rotation; expert: the scripted "
                         "privileged expert; lookahead: it with manoeuvres tried on the simulation, "
-                        "the eval sets' selector, ~30 s per episode)")
+                        "the eval sets' selector, 1-5 s per episode)")
     p.add_argument("--out", default=None, help="output directory (default: next to the checkpoint)")
     p.add_argument("--trajectories", type=int, default=6, help="example trajectories in the PNG")
     p.add_argument("--backend", choices=["serial", "ray"], default="serial",
@@ -69,7 +69,7 @@ def main(argv=None) -> int:
                         "cluster `ray start` joined here; ray://HOST:PORT or HOST:PORT a remote one")
     p.add_argument("--reachable", action="store_true",
                    help="also report on the episodes the look-ahead expert reaches within --reachable-steps "
-                        "(about 1 s per episode; labels written to reachable.json)")
+                        "(1-5 s per episode; labels written to reachable.json)")
     p.add_argument("--reachable-steps", type=int, default=143,
                    help="the reachability limit in control steps (default 143 = 19 s, the paper's)")
     p.add_argument("--reachable-from", default=None, metavar="JSON",
