@@ -42,8 +42,9 @@ def make_evalset(distribution: GeometryDistribution | dict | None = None, n: int
 
     The selector: ``expert="lookahead"`` (default) is :class:`endoarch.control.LookaheadExpert`,
     the scripted expert that tries short manoeuvres on the simulation where it gets stuck (the
-    reachability oracle: 1-5 s per combination on one core, most where it gets stuck), ``"scripted"`` the plain
-    :class:`endoarch.control.ExpertController` (a few seconds); ``expert_kwargs`` go to its
+    reachability oracle: 1-5 s per combination on one core, the most where it is stuck),
+    ``"scripted"`` the plain :class:`endoarch.control.ExpertController` (under a second);
+    ``expert_kwargs`` go to its
     constructor; both are recorded in the metadata. ``controller_factory``: instead, any
     ``() -> controller`` with ``reset(env)`` and ``act(env)``.
 
