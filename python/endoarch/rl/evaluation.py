@@ -388,8 +388,14 @@ class BackgroundEvaluator:
             return
         self.jobs.put(None)
         self.proc.join(timeout=5)
+        # A loaded machine can take longer than that to wind the process down; terminate() only
+        # signals it, so wait for it, and kill it if it ignores the signal.
         if self.proc.is_alive():
             self.proc.terminate()
+            self.proc.join(timeout=5)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join(timeout=5)
         for q in (self.jobs, self.results):
             q.cancel_join_thread()
             q.close()
