@@ -21,7 +21,7 @@ from endoarch.rl.experiments import (EXPERIMENT_NAMES, Experiment, extrapolation
 # tiny networks and episodes (as test_rl_train's TINY), applied to every cell
 TINY = ["embed_dim=8", "hidden=[16, 16]", "batch_size=4", "window=6", "burn_in=3", "max_episode_steps=20",
         "heatup_steps=40", "steps_per_update=4", "eval_max_steps=15", "checkpoint_every=60", "num_workers=0",
-        "geometry_cache_size=4"]
+        "geometry_cache_size=4", "log_every_episodes=1"]
 
 
 def _evalset(path, geometries, branch="lsa"):
@@ -166,7 +166,12 @@ def test_tiny_seed_count_grid_runs_skips_resumes_and_collects(tmp_path, capsys):
     out = tmp_path / "results" / "seed-count"
     for cell in ("lstm-seeds1", "lstm-seeds2"):
         files = sorted(p.name for p in (out / "cells" / cell).iterdir())
-        assert files == sorted(["config.json", "eval.csv", "summary.json", "curves.png"])
+        assert files == sorted(["config.json", "eval.csv", "summary.json", "curves.png", "learner.csv"])
+        learner = _rows(out / "cells" / cell / "learner.csv")
+        assert list(learner[0]) == ["env_steps", "q1_loss", "q2_loss", "q_mean", "alpha", "entropy", "policy_loss"]
+        steps = [int(r["env_steps"]) for r in learner]
+        assert steps == sorted(steps) and steps[-1] <= json.loads((out / "cells" / cell / "summary.json").read_text())["env_steps"]
+        assert all(0.0 < float(r["alpha"]) <= 1.0 for r in learner)
         cfg = json.loads((out / "cells" / cell / "config.json").read_text())
         assert cfg["seed_range"] == [0, int(cell[len("lstm-seeds"):])] and cfg["eval_episodes"] == 2
     # trained only on its seeds: the 2-seed cell's episodes ran on seeds 0 and 1
@@ -187,6 +192,9 @@ def test_tiny_seed_count_grid_runs_skips_resumes_and_collects(tmp_path, capsys):
         assert int(r["successes"]) == round(fe["success"] * 2)
         assert int(r["env_steps"]) == s["env_steps"] >= 120 and int(r["train_episodes"]) == s["episodes"]
         assert int(r["updates"]) == s["updates"] and float(r["hours"]) == pytest.approx(s["wall_s"] / 3600, abs=1e-3)
+        evals = _rows(out / "cells" / cell / "eval.csv")
+        earlier = [float(e["success"]) for e in evals if int(e["env_steps"]) < s["env_steps"]]
+        assert r["halfway_success"] == (repr(earlier[-1]) if earlier else "")
     md = (out / "table.md").read_text()
     assert "| lstm-seeds2 | lstm | 2 seeds [0, 2) |" in md and "Not finished yet (1 of 3): lstm-random" in md
     assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

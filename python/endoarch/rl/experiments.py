@@ -76,6 +76,10 @@ DEFAULT_STEPS = 300_000
 DEFAULT_MAX_MINUTES = 60.0
 EMBEDDERS = ("lstm", "ff", "none")
 SMALL_FILES = ("config.json", "eval.csv", "summary.json", "curves.png")
+# The learner's scalars of a cell's TensorBoard log, exported beside its small files as
+# learner.csv (by exploration step), so that a committed cell shows how its critic fared.
+LEARNER_TAGS = ("train/q1_loss", "train/q2_loss", "train/q_mean", "train/alpha", "train/entropy",
+                "train/policy_loss")
 BEST_MAX_BYTES = 10 * 2**20
 
 # TrainConfig fields that define a grid (its training sets and protocol) or are set by the
@@ -235,6 +239,31 @@ def _spec(name: str) -> _Spec:
 
 
 _CELL_NAME = re.compile(r"^(?P<embedder>[a-z]+)-(?:seeds(?P<count>\d+)|random|p(?P<percent>\d+))$")
+
+
+def export_learner_log(tb_dir: Path, out: Path) -> bool:
+    """Writes the LEARNER_TAGS scalars of the TensorBoard log in ``tb_dir`` to ``out`` (CSV, one
+    row per logged exploration step, the tags without their "train/" prefix); False, writing
+    nothing, when there is no log or TensorBoard is not installed."""
+    if not Path(tb_dir).is_dir():
+        return False
+    try:
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    except ImportError:
+        return False
+    acc = EventAccumulator(str(tb_dir), size_guidance={"scalars": 0})
+    acc.Reload()
+    tags = [t for t in LEARNER_TAGS if t in acc.Tags().get("scalars", [])]
+    if not tags:
+        return False
+    series = {t: {e.step: e.value for e in acc.Scalars(t)} for t in tags}
+    steps = sorted(set().union(*series.values()))
+    with open(out, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["env_steps", *(t.split("/", 1)[1] for t in tags)])
+        for st in steps:
+            w.writerow([st, *(repr(series[t][st]) if st in series[t] else "" for t in tags)])
+    return True
 
 
 def _read_json(path: Path) -> dict:
@@ -556,6 +585,7 @@ class Experiment:
         for f in SMALL_FILES:
             if (src / f).is_file():
                 shutil.copy2(src / f, dst / f)
+        export_learner_log(src / "tb", dst / "learner.csv")
 
     # ------------------------------------------------------------------ collecting
     def finished_cells(self) -> list[Cell]:
@@ -573,8 +603,17 @@ class Experiment:
                 cells.append(c)
         return cells
 
+    def _earlier_evals(self, cell: Cell, final_steps: int) -> list[float]:
+        """Success of the cell's evaluations before its final one (eval.csv), in order."""
+        for d in (self.result_dir(cell), self.run_dir(cell)):
+            if (d / "eval.csv").is_file():
+                with open(d / "eval.csv", newline="") as f:
+                    return [float(r["success"]) for r in csv.DictReader(f) if int(r["env_steps"]) < final_steps]
+        return []
+
     def row(self, cell: Cell) -> dict[str, Any]:
-        """A table row from the cell's summary.json (its final evaluation)."""
+        """A table row from the cell's summary.json (its final evaluation), with the success of
+        its evaluation halfway (eval.csv; empty if it had none)."""
         s = self._summary(cell)
         if s is None:
             raise ValueError(f"{self.name}: cell {cell.name} has no summary.json")
@@ -582,9 +621,11 @@ class Experiment:
         n = int(fe["eval_episodes"])
         k = int(round(float(fe["success"]) * n))
         lo, hi = wilson_interval(k, n)
+        earlier = self._earlier_evals(cell, int(s["env_steps"]))
         return {"cell": cell.name, "embedder": cell.embedder, "training_set": cell.training_set,
                 "value": "" if cell.value is None else cell.value, "baseline": cell.baseline,
                 "success": float(fe["success"]), "ci95_lo": lo, "ci95_hi": hi, "successes": k,
+                "halfway_success": earlier[-1] if earlier else "",
                 "eval_episodes": n, "env_steps": int(s["env_steps"]), "train_episodes": int(s["episodes"]),
                 "updates": int(s["updates"]), "hours": round(float(s["wall_s"]) / 3600.0, 3),
                 "stop_reason": s.get("stop_reason", "")}
@@ -599,7 +640,7 @@ class Experiment:
         out = self.results_dir / self.name
         out.mkdir(parents=True, exist_ok=True)
         fields = ["cell", "embedder", "training_set", "value", "baseline", "success", "ci95_lo", "ci95_hi",
-                  "successes", "eval_episodes", "env_steps", "train_episodes", "updates", "hours", "stop_reason"]
+                  "successes", "halfway_success", "eval_episodes", "env_steps", "train_episodes", "updates", "hours", "stop_reason"]
         with open(out / "table.csv", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=fields)
             w.writeheader()
@@ -627,20 +668,22 @@ class Experiment:
         p = self.spec.protocol
         lines = [f"# {self.spec.title}", "",
                  f"Evaluation: the {self.eval_episodes()} entries of `{self.evalset_path.name}` ({p.description}), "
-                 "150-step episodes; the final evaluation of each cell, with its 95% Wilson interval.",
+                 "150-step episodes; the final evaluation of each cell, with its 95% Wilson interval, and "
+                 "the success of its evaluation halfway. Each cell's learner.csv holds its critic's losses.",
                  f"Budget per cell: {self.steps} exploration steps (training capped at "
                  f"{self.max_minutes if self.max_minutes is not None else 'no'} minutes), the quick preset's "
                  f"recipe with one update per {STEPS_PER_UPDATE:g} steps (exploration waits for the learner), "
                  "each training arch kept for 4 episodes" +
                  (f"; overrides: {' '.join(self.overrides)}" if self.overrides else "") + ".", "",
-                 "| cell | embedder | training set | success (95% interval) | reached / episodes | steps | "
+                 "| cell | embedder | training set | success (95% interval) | reached / episodes | halfway | steps | "
                  "training episodes | updates | hours | stop |",
-                 "|---|---|---|---|---|---|---|---|---|---|"]
+                 "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             base = " (baseline)" if r["baseline"] else ""
+            half = "-" if r["halfway_success"] == "" else f"{100 * r['halfway_success']:.1f}%"
             lines.append(f"| {r['cell']} | {r['embedder']} | {r['training_set']}{base} | "
                          f"{100 * r['success']:.1f}% ({100 * r['ci95_lo']:.1f}-{100 * r['ci95_hi']:.1f}%) | "
-                         f"{r['successes']} / {r['eval_episodes']} | {r['env_steps']} | {r['train_episodes']} | "
+                         f"{r['successes']} / {r['eval_episodes']} | {half} | {r['env_steps']} | {r['train_episodes']} | "
                          f"{r['updates']} | {r['hours']:.3f} | {r['stop_reason']} |")
         differs = [(c.name, self.differs(c)) for c in cells if c in self.cells]
         differs = [(n, d) for n, d in differs if d]
