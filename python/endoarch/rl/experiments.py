@@ -703,7 +703,8 @@ class Experiment:
 
     def plot(self, rows: list[dict], out) -> Path:
         """Success against the training set, one line per embedder with its shaded 95%
-        interval, the baseline as a horizontal band, the paper's stated figures as markers."""
+        interval and its halfway evaluations as dashes, the baseline as a horizontal band, the
+        paper's stated figures as markers."""
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
@@ -724,6 +725,9 @@ class Experiment:
                 ax.errorbar(x, y, yerr=[[v - a for v, a in zip(y, lo)], [b - v for v, b in zip(y, hi)]], fmt="o-",
                             color=color, capsize=3, label=f"{emb} (95% interval)")
                 ax.fill_between(x, lo, hi, color=color, alpha=0.15, lw=0)
+                half = [(xi, 100 * r["halfway_success"]) for xi, r in zip(x, pts) if r.get("halfway_success", "") != ""]
+                if half:  # where a cell ended far from its halfway evaluation, this shows it
+                    ax.plot(*zip(*half), "_", color=color, ms=10, mew=1.5, label=f"{emb} halfway")
             for r in rows:
                 if r["embedder"] == emb and r["baseline"]:
                     what = "random seed" if r["value"] == "" else "full range"
