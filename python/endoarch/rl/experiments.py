@@ -37,13 +37,13 @@ updates, see STEPS_PER_UPDATE), and each training arch kept for 4 episodes
 before its first step, which would dominate cells with many seeds). The budget is 300k
 exploration steps, capped at 60 minutes (a cap that should never bind: every cell gets the
 same steps). The quick run's curve (``results/quick/eval.csv``) was at 20-35% on held-out
-arches after 150k steps and 50% after 233k, still climbing. Exploration runs at about 330
-steps/s where the arches repeat (few seeds) but at about 170 where every fourth episode brings
-a new one (many or random seeds, any scale range): meshing, the simulation and its first
-distance-field bricks cost about 2 s per arch, as much as its four episodes. So a cell takes
-20-40 minutes with its two evaluations, and the three default grids' 40 cells (16 seed-count,
-12 per scale experiment) about 22 hours; 500k steps would take about 34. The table reports the
-final evaluation (not the best one, which is selected on the same eval set).
+arches after 150k steps and 50% after 233k, still climbing. A new arch (meshing, the
+simulation and its first distance-field bricks) costs about as much as its four episodes, so
+cells with many or random seeds, and every scale cell, explore more slowly than cells whose
+arches repeat. On this 2-core machine a cell takes 11-20 minutes with its two evaluations when
+nothing else runs (lstm cells up to 38 beside other work), and the three default grids' 40
+cells (16 seed-count, 12 per scale experiment) 10-20 hours. The table reports the final
+evaluation (not the best one, which is selected on the same eval set) and the halfway one.
 """
 
 from __future__ import annotations
