@@ -439,11 +439,16 @@ class Experiment:
             return "partial"
         return "todo"
 
-    def _saved_config(self, cell: Cell) -> dict | None:
+    def _cell_file(self, cell: Cell, name: str) -> Path | None:
+        """The cell's file ``name``: its committed copy in the results, else its run's; None if neither."""
         for d in (self.result_dir(cell), self.run_dir(cell)):
-            if (d / "config.json").is_file():
-                return _read_json(d / "config.json")
+            if (d / name).is_file():
+                return d / name
         return None
+
+    def _saved_config(self, cell: Cell) -> dict | None:
+        path = self._cell_file(cell, "config.json")
+        return None if path is None else _read_json(path)
 
     def differs(self, cell: Cell) -> list[str]:
         """Config keys in which a cell's saved run differs from the grid's current settings."""
@@ -451,10 +456,8 @@ class Experiment:
         return [] if saved is None else config_diff(saved, self.config(cell).to_dict())
 
     def _summary(self, cell: Cell) -> dict | None:
-        for d in (self.result_dir(cell), self.run_dir(cell)):
-            if (d / "summary.json").is_file():
-                return _read_json(d / "summary.json")
-        return None
+        path = self._cell_file(cell, "summary.json")
+        return None if path is None else _read_json(path)
 
     # ------------------------------------------------------------------ eval set
     def load_evalset(self, check: bool = True):
@@ -605,11 +608,11 @@ class Experiment:
 
     def _earlier_evals(self, cell: Cell, final_steps: int) -> list[float]:
         """Success of the cell's evaluations before its final one (eval.csv), in order."""
-        for d in (self.result_dir(cell), self.run_dir(cell)):
-            if (d / "eval.csv").is_file():
-                with open(d / "eval.csv", newline="") as f:
-                    return [float(r["success"]) for r in csv.DictReader(f) if int(r["env_steps"]) < final_steps]
-        return []
+        path = self._cell_file(cell, "eval.csv")
+        if path is None:
+            return []
+        with open(path, newline="") as f:
+            return [float(r["success"]) for r in csv.DictReader(f) if int(r["env_steps"]) < final_steps]
 
     def row(self, cell: Cell) -> dict[str, Any]:
         """A table row from the cell's summary.json (its final evaluation), with the success of
