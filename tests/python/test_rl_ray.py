@@ -224,11 +224,14 @@ def test_replacement_actor_explores_with_a_seed_of_its_own(cluster):
         old_pid = ray.get(src.actors[0].pid.options(concurrency_group="control").remote())
         ray.kill(src.actors[0])
         src.broadcast(weights, 2, False)
+        # an episode the predecessor finished just before the kill may still be delivered (its
+        # weights are version 1); version 2 was published after the kill: only its replacement has it
         after = None
         while after is None and time.monotonic() < deadline:
-            after = next((ep for ep in src.collect(timeout=1.0) if ep.info["worker"] == 0), None)
+            after = next((ep for ep in src.collect(timeout=1.0)
+                          if ep.info["worker"] == 0 and ep.info["version"] == 2), None)
         assert after is not None, "the replacement delivered no episode within 5 minutes"
-        assert src.lost_episodes == 1 and src.replaced == 1 and after.info["version"] == 2
+        assert src.lost_episodes == 1 and src.replaced == 1
         assert ray.get(src.actors[0].pid.options(concurrency_group="control").remote()) != old_pid
         # its first episode is not its predecessor's first one (another seed)
         assert not np.array_equal(after.obs[0], firsts[0].obs[0]) or \
