@@ -255,3 +255,34 @@ def test_tiny_scale_interpolation_cell_trains_on_both_ends(tmp_path):
 
 def test_every_experiment_has_a_grid():
     assert EXPERIMENT_NAMES == ("seed-count", "scale-interpolation", "scale-extrapolation")
+
+
+def test_the_scale_experiments_share_their_full_range_cells(tmp_path):
+    geometries = [{"arch_type": "I", "seed": 13, "width_scale": w, "height_scale": h, "diameter_scale": 1.0}
+                  for w, h in ((1.0, 1.0), (0.75, 1.25))]
+    es = _evalset(tmp_path / "scale.json", geometries, branch="lcca")
+    kw = dict(values=[30, 100], embedders=["ff"], steps=100, overrides=TINY, runs_dir=tmp_path / "runs",
+              results_dir=tmp_path / "results", evalset=es)
+    interp, extrap = Experiment("scale-interpolation", **kw), Experiment("scale-extrapolation", **kw)
+    # only the full range is the same training set in both; other settings make another run
+    assert interp.twin(interp.cell("ff", 30)) is None
+    twin_exp, twin_cell = extrap.twin(extrap.cell("ff", 100))
+    assert (twin_exp.name, twin_cell.name) == ("scale-interpolation", "ff-p100")
+    assert extrap.twin(extrap.cell("ff", 30)) is None
+
+    assert interp.run(interp.select(["ff-p100"]), progress=False, log=lambda *_: None) == [("ff-p100", "ran")]
+    assert extrap.state(extrap.cell("ff", 100)) == "done" and extrap.differs(extrap.cell("ff", 100)) == []
+    # a grid with other settings sees the twin's run as done with settings that differ, as its own
+    other = Experiment("scale-extrapolation", **{**kw, "overrides": TINY + ["lr=5e-4"]})
+    assert other.state(other.cell("ff", 100)) == "done" and other.differs(other.cell("ff", 100)) == ["lr"]
+    assert extrap.run(extrap.select(["ff-p100"]), progress=False, log=lambda *_: None) == [("ff-p100", "done")]
+    assert not (tmp_path / "runs" / "scale-extrapolation").exists()  # nothing trained twice
+    a, b = (tmp_path / "results" / name / "cells" / "ff-p100" for name in ("scale-interpolation", "scale-extrapolation"))
+    for f in ("summary.json", "eval.csv", "config.json", "learner.csv"):
+        assert (b / f).read_bytes() == (a / f).read_bytes()
+    [row] = _rows(tmp_path / "results" / "scale-extrapolation" / "table.csv")
+    assert row["cell"] == "ff-p100" and row["baseline"] == "True"
+    assert float(row["success"]) == json.loads((a / "summary.json").read_text())["final_eval"]["success"]
+    md = (tmp_path / "results" / "scale-extrapolation" / "table.md").read_text()
+    assert "ff-p100 (scale-interpolation)" in md and "Not finished yet (1 of 2): ff-p30" in md
+    assert "[shared with scale-interpolation]" in extrap.listing()

@@ -26,6 +26,9 @@ live in ``RESULTS/evalsets/<protocol>.json`` (made once with :meth:`Experiment.b
 A cell is *done* when its ``summary.json`` exists in either place (so a checkout with the
 committed results knows which cells are done), *partial* when its run directory exists without
 one (it resumes from its last checkpoint, or starts over if it had none), *todo* otherwise.
+The full-range cells (p100) of the two scale experiments are one training run: a cell whose
+*twin* in the other experiment (same eval set, training set and settings) is done counts as
+done, and its files are copied from the twin.
 
 Recipe and budget: the quick preset (``rl/config.py``: small networks, rewards x20, window
 sampling, 150-step training and evaluation episodes, targets in the lsa or the lcca: with all
@@ -354,6 +357,7 @@ class Experiment:
         self.evalset_path = Path(evalset) if evalset is not None else \
             self.results_dir / "evalsets" / f"{self.spec.protocol.name}.json"
         self._evalset_len: int | None = None
+        self._twins: dict[str, tuple[Experiment, Cell] | None] = {}
         self.cells = [self.cell(e, v) for e in self.embedders for v in self._grid_values()]
         # every cell's config is built once here: bad overrides fail before anything runs
         for c in self.cells:
@@ -429,10 +433,42 @@ class Experiment:
     def result_dir(self, cell: Cell) -> Path:
         return self.results_dir / self.name / "cells" / cell.name
 
+    def twin(self, cell: Cell) -> tuple["Experiment", Cell] | None:
+        """The same training run in another experiment, or None: the cell of an experiment with
+        the same eval set and recipe whose training set is this cell's (the scale experiments'
+        full-range cells, p100, which both take as their baseline). A twin that is done makes
+        this cell done: its files are copied, nothing is trained twice; a twin run with other
+        settings shows in :meth:`differs`, as any cell's own run would."""
+        if cell.name in self._twins:
+            return self._twins[cell.name]
+        found = None
+        for other in SPECS.values():
+            if other.name == self.name or other.protocol.name != self.spec.protocol.name or cell.value is None \
+                    or other.has_random_baseline != self.spec.has_random_baseline:
+                continue
+            if other.training_set(cell.value)[1] != cell.config:
+                continue
+            exp = Experiment(other.name, values=[cell.value], embedders=[cell.embedder], steps=self.steps,
+                             max_minutes=self.max_minutes, overrides=self.overrides, runs_dir=self.runs_dir,
+                             results_dir=self.results_dir, evalset=self.evalset_path)
+            if not config_diff(exp.config(exp.cells[0]).to_dict(), self.config(cell).to_dict()):  # same recipe
+                found = (exp, exp.cells[0])
+                break
+        self._twins[cell.name] = found
+        return found
+
+    def _file_dirs(self, cell: Cell) -> list[Path]:
+        """Where the cell's files may lie, in order: its results, its run, then its twin's."""
+        dirs = [self.result_dir(cell), self.run_dir(cell)]
+        twin = self.twin(cell)
+        if twin is not None:
+            dirs += [twin[0].result_dir(twin[1]), twin[0].run_dir(twin[1])]
+        return dirs
+
     def state(self, cell: Cell) -> str:
-        """"done" (a summary.json in the results or the run), "partial" (a run directory
-        without one) or "todo"."""
-        if (self.result_dir(cell) / "summary.json").is_file() or (self.run_dir(cell) / "summary.json").is_file():
+        """"done" (a summary.json in the results or the run, its own or its twin's),
+        "partial" (a run directory without one) or "todo"."""
+        if any((d / "summary.json").is_file() for d in self._file_dirs(cell)):
             return "done"
         run = self.run_dir(cell)
         if run.is_dir() and any(run.iterdir()):
@@ -440,8 +476,9 @@ class Experiment:
         return "todo"
 
     def _cell_file(self, cell: Cell, name: str) -> Path | None:
-        """The cell's file ``name``: its committed copy in the results, else its run's; None if neither."""
-        for d in (self.result_dir(cell), self.run_dir(cell)):
+        """The cell's file ``name``: its committed copy in the results, else its run's (then its
+        twin's); None if none."""
+        for d in self._file_dirs(cell):
             if (d / name).is_file():
                 return d / name
         return None
@@ -543,7 +580,13 @@ class Experiment:
         for c in cells:
             state = self.state(c)
             if state == "done":
-                log(f"[{self.name}] {c.name}: done, skipped")
+                twin = self.twin(c)
+                if twin is not None and not (self.result_dir(c) / "summary.json").is_file():
+                    self._copy_small_files(c)
+                    self.collect()
+                    log(f"[{self.name}] {c.name}: done as {twin[0].name}'s {twin[1].name}, its files copied")
+                else:
+                    log(f"[{self.name}] {c.name}: done, skipped")
                 outcomes.append((c.name, "done"))
                 continue
             cfg = self.config(c)
@@ -581,14 +624,17 @@ class Experiment:
         return outcomes
 
     def _copy_small_files(self, cell: Cell) -> None:
-        src, dst = self.run_dir(cell), self.result_dir(cell)
-        if not (src / "summary.json").is_file():
+        """Copies the cell's small files from its run (or its twin's run or results) into its results."""
+        dst = self.result_dir(cell)
+        src = next((d for d in self._file_dirs(cell)[1:] if (d / "summary.json").is_file()), None)
+        if src is None or src.resolve() == dst.resolve():
             return
         dst.mkdir(parents=True, exist_ok=True)
         for f in SMALL_FILES:
             if (src / f).is_file():
                 shutil.copy2(src / f, dst / f)
-        export_learner_log(src / "tb", dst / "learner.csv")
+        if not export_learner_log(src / "tb", dst / "learner.csv") and (src / "learner.csv").is_file():
+            shutil.copy2(src / "learner.csv", dst / "learner.csv")
 
     # ------------------------------------------------------------------ collecting
     def finished_cells(self) -> list[Cell]:
@@ -657,7 +703,8 @@ class Experiment:
         if not rows:
             return
         best = max(range(len(rows)), key=lambda i: (rows[i]["success"], -i))
-        src = self.run_dir(cells[best]) / "best.pt"
+        src = next((d / "best.pt" for d in self._file_dirs(cells[best])[1::2] if (d / "best.pt").is_file()),
+                   self.run_dir(cells[best]) / "best.pt")  # its run's, else its twin's run's
         out = self.results_dir / self.name
         if not src.is_file() or src.stat().st_size > BEST_MAX_BYTES:
             return
@@ -693,6 +740,10 @@ class Experiment:
         if differs:
             lines += ["", "Cells run with settings other than the grid's current ones: " +
                       "; ".join(f"{n} ({', '.join(d)})" for n, d in differs) + "."]
+        shared = [(c.name, t[0].name) for c in cells if (t := self.twin(c)) is not None]
+        if shared:
+            lines += ["", "The same runs as another experiment's cells of that name (the same training set and "
+                      "settings, trained once): " + "; ".join(f"{n} ({o})" for n, o in shared) + "."]
         todo = [c.name for c in self.cells if self.state(c) != "done"]
         if todo:
             lines += ["", f"Not finished yet ({len(todo)} of {len(self.cells)}): {', '.join(todo)}."]
@@ -780,6 +831,9 @@ class Experiment:
                 d = self.differs(c)
                 if d:
                     result += f" [settings differ: {', '.join(d)}]"
+                twin = self.twin(c)
+                if twin is not None:
+                    result += f" [shared with {twin[0].name}]"
             lines.append(f"{c.name:<16} {state:<8} {c.training_set:<44} {result}")
         return "\n".join(lines)
 
