@@ -242,7 +242,7 @@ void bind_vessel(py::module_& m) {
            py::arg("lazy") = SdfOptions{}.lazy,
            "spacing: grid step, m; band: depth into the lumen covered by the field, m; band_outside: distance "
            "outside the wall covered, m; threads: build threads (0 = all cores; an eager build only); lazy: "
-           "build each brick's values on its first read (same values as the eager build).")
+           "build each block's values (an eighth of a brick) on its first read (the eager build's values).")
       .def("sample",
            [](const VesselSdf& s, const py::handle& points) {
              // NaN / Inf are allowed here: the field reports them as far outside, as in C++.
@@ -280,6 +280,7 @@ void bind_vessel(py::module_& m) {
         py::dict d;
         d["lazy"] = st.lazy;
         d["bricks_allocated"] = st.bricks_allocated;
+        d["blocks_built"] = st.blocks_built;
         d["bricks_band"] = st.bricks_band;
         d["bricks_total"] = st.bricks_total;
         d["nodes_exact"] = st.nodes_exact;
@@ -287,9 +288,9 @@ void bind_vessel(py::module_& m) {
         d["build_seconds"] = st.build_seconds;
         d["lazy_build_seconds"] = st.lazy_build_seconds;
         return d;
-      }, "statistics (a lazy field's grow as it is read): lazy, bricks_allocated (holding values), bricks_band "
+      }, "statistics (a lazy field's grow as it is read): lazy, bricks_allocated (holding values; lazy: read), blocks_built (lazy: eighths of bricks built), bricks_band "
          "(that may hold band points), bricks_total, nodes_exact, memory_bytes, build_seconds (construction), "
-         "lazy_build_seconds (bricks built on first read)")
+         "lazy_build_seconds (time building blocks on first read)")
       .def_property_readonly("lazy", &VesselSdf::lazy)
       .def_property_readonly_static("FAR_VALUE", [](const py::object&) { return VesselSdf::kFarValue; },
                                     "value reported outside the band (m), signed")

@@ -791,6 +791,13 @@ void run_workers(int threads, F&& fn) {
 
 // The brick layout of VesselSdf (checked against the class after its lazy store is complete).
 constexpr int kBrick = 8, kBrickNodes = kBrick + 1, kBrickSize = kBrickNodes * kBrickNodes * kBrickNodes;
+// A lazy field's unit of work: a brick splits into 2 x 2 x 2 blocks of 4^3 cells, each holding
+// its own 5^3 nodes (the middle node layer is held by both blocks beside it), so the cell of any
+// query lies in exactly one block. A wire passing through a brick reads some of its
+// blocks (about half, on the paper's arches); it pays for those nodes only.
+constexpr int kBlockCells = kBrick / 2, kBlockNodes = kBlockCells + 1, kBlocksPerAxis = kBrick / kBlockCells,
+              kBlockSize = kBlockNodes * kBlockNodes * kBlockNodes,
+              kBlocksPerBrick = kBlocksPerAxis * kBlocksPerAxis * kBlocksPerAxis;
 const float kNoSign = std::numeric_limits<float>::quiet_NaN();
 
 // The node values of one brick (step 3a of the build), hierarchically: the brick's node box, then
@@ -814,6 +821,7 @@ class BrickFiller {
   void fill(float* out, const Vector3d& corner, const bool compute_layer[8]) {
     out_ = out;
     corner_ = corner;
+    n_ = kBrickNodes;
     const int blo[3] = {0, 0, 0}, bhi[3] = {kBrickNodes, kBrickNodes, kBrickNodes};
     if (classify(blo, bhi, nullptr, &lists_[0])) return;
     // The hint may lie outside a block's list: it only supplies an upper bound (a face at the
@@ -829,13 +837,24 @@ class BrickFiller {
         }
   }
 
+  // Fills out[kBlockSize] for the lazy block whose node (0, 0, 0) is at `corner`: one candidate
+  // list from the tree for the whole block (it is no larger than a brick's sub-block).
+  void fill_lazy_block(float* out, const Vector3d& corner) {
+    out_ = out;
+    corner_ = corner;
+    n_ = kBlockNodes;
+    const int lo[3] = {0, 0, 0}, hi[3] = {kBlockNodes, kBlockNodes, kBlockNodes};
+    if (classify(lo, hi, nullptr, &lists_[0])) return;
+    nodes(lo, hi, lists_[0]);
+  }
+
   int hint = -1;  // a face near the last node computed (carried from brick to brick)
 
  private:
   void fill_block(const int* lo, const int* hi, float value) {
     for (int k = lo[2]; k < hi[2]; ++k)
       for (int j = lo[1]; j < hi[1]; ++j)
-        for (int i = lo[0]; i < hi[0]; ++i) out_[(k * kBrickNodes + j) * kBrickNodes + i] = value;
+        for (int i = lo[0]; i < hi[0]; ++i) out_[(k * n_ + j) * n_ + i] = value;
   }
   void local(const Vector3d& p, float q[3]) const {
     for (int a = 0; a < 3; ++a) q[a] = static_cast<float>(p[a] - corner_[a]);
@@ -887,7 +906,7 @@ class BrickFiller {
         for (int i0 = lo[0]; i0 < hi[0]; ++i0) {
           // Serpentine order keeps consecutive nodes adjacent, so the hint stays good.
           const int i = (j + k) % 2 == 0 ? i0 : lo[0] + hi[0] - 1 - i0;
-          const int n = (k * kBrickNodes + j) * kBrickNodes + i;
+          const int n = (k * n_ + j) * n_ + i;
           const Vector3d p = corner_ + h_ * Vector3d(i, j, k);
           float q[3];
           local(p, q);
@@ -925,30 +944,33 @@ class BrickFiller {
   std::vector<float> lb_;
   std::vector<int> pass_;
   float* out_ = nullptr;
+  int n_ = kBrickNodes;  // nodes per edge of out_ (a brick or a lazy block)
   Vector3d corner_ = Vector3d::Zero();
 };
 
-// Step 3c for one filled brick: kNoSign nodes (no face within the bound) get the clamp value of
-// their side, from an exact neighbour node of their 6-connected region in the brick (no wall lies
-// between two nodes that are both farther than h from it) or, for a region without one, one
-// unbounded query. Returns the number of exact (unclamped) nodes; *all_far: none is exact.
+// Step 3c for one filled brick (n = kBrickNodes) or lazy block (n = kBlockNodes): kNoSign nodes
+// (no face within the bound) get the clamp value of their side, from an exact neighbour node of
+// their 6-connected region in the brick (no wall lies between two nodes that are both farther
+// than h from it) or, for a region without one, one unbounded query. Returns the number of exact
+// (unclamped) nodes; *all_far: none is exact.
 std::int64_t resolve_signs(float* out, const Vector3d& corner, double h, const TriangleTree& tree,
-                           const VesselMesh& mesh, float clamp_in, float clamp_out, bool* all_far) {
+                           const VesselMesh& mesh, float clamp_in, float clamp_out, bool* all_far,
+                           int n = kBrickNodes) {
+  const int size_all = n * n * n, last = n - 1;
   std::array<int, kBrickSize> region;
   std::array<std::uint8_t, kBrickSize> queued;
   queued.fill(0);
-  for (int n0 = 0; n0 < kBrickSize; ++n0) {
+  for (int n0 = 0; n0 < size_all; ++n0) {
     if (!std::isnan(out[n0]) || queued[static_cast<std::size_t>(n0)]) continue;
     int size = 0, head = 0;
     float sign = 0.0f;
     region[static_cast<std::size_t>(size++)] = n0;
     queued[static_cast<std::size_t>(n0)] = 1;
     while (head < size) {
-      const int n = region[static_cast<std::size_t>(head++)];
-      const int x = n % kBrickNodes, y = (n / kBrickNodes) % kBrickNodes, z = n / (kBrickNodes * kBrickNodes);
-      const int nbr[6] = {x > 0 ? n - 1 : -1, x < kBrick ? n + 1 : -1, y > 0 ? n - kBrickNodes : -1,
-                          y < kBrick ? n + kBrickNodes : -1, z > 0 ? n - kBrickNodes * kBrickNodes : -1,
-                          z < kBrick ? n + kBrickNodes * kBrickNodes : -1};
+      const int c = region[static_cast<std::size_t>(head++)];
+      const int x = c % n, y = (c / n) % n, z = c / (n * n);
+      const int nbr[6] = {x > 0 ? c - 1 : -1, x < last ? c + 1 : -1, y > 0 ? c - n : -1,
+                          y < last ? c + n : -1, z > 0 ? c - n * n : -1, z < last ? c + n * n : -1};
       for (int m : nbr) {
         if (m < 0) continue;
         if (std::isnan(out[m])) {
@@ -962,16 +984,15 @@ std::int64_t resolve_signs(float* out, const Vector3d& corner, double h, const T
       }
     }
     if (sign == 0.0f) {
-      const Vector3d p = corner + h * Vector3d(n0 % kBrickNodes, (n0 / kBrickNodes) % kBrickNodes,
-                                               n0 / (kBrickNodes * kBrickNodes));
+      const Vector3d p = corner + h * Vector3d(n0 % n, (n0 / n) % n, n0 / (n * n));
       sign = mesh.signed_from_face(p, tree.nearest(p, -1)).value > 0.0 ? 1.0f : -1.0f;
     }
     for (int r = 0; r < size; ++r) out[region[static_cast<std::size_t>(r)]] = sign > 0.0f ? clamp_in : -clamp_out;
   }
   std::int64_t exact_count = 0;
   bool far = true;
-  for (int n = 0; n < kBrickSize; ++n) {
-    const bool exact = out[n] < clamp_in && out[n] > -clamp_out;
+  for (int i = 0; i < size_all; ++i) {
+    const bool exact = out[i] < clamp_in && out[i] > -clamp_out;
     exact_count += exact;
     far = far && !exact;
   }
@@ -981,39 +1002,51 @@ std::int64_t resolve_signs(float* out, const Vector3d& corner, double h, const T
 
 }  // namespace
 
-// The tree over the mesh's triangles (exact queries, and the bricks a lazy field builds later)
-// and, for a lazy field, a value slot per band brick, filled on first read. Slots are one
-// uninitialised allocation, so only the pages of built bricks become resident.
+// The tree over the mesh's triangles (exact queries, and the blocks a lazy field builds later)
+// and, for a lazy field, a value slot per block of each band brick, filled on first read. Slots
+// are one uninitialised allocation, so only the pages of built blocks become resident.
 // Builds are serialised by a mutex; a reader sees a slot only after its flag is set (release /
-// acquire), so concurrent samplers (simulations stepping without the GIL) are safe. Each brick is
-// computed whole (all 9^3 nodes) with a fresh hint, so its values do not depend on the order in
-// which bricks are first read.
+// acquire), so concurrent samplers (simulations stepping without the GIL) are safe. Each block is
+// computed whole with a fresh hint, so its values do not depend on the order in which blocks are
+// first read.
 struct VesselSdf::Store {
   explicit Store(const VesselMesh& m) : tree(m.triangles()), mesh(m) {}
 
-  // The band bricks' grid positions, by id; reserves their (untouched) value slots.
+  // The band bricks' grid positions, by id; reserves their blocks' (untouched) value slots.
   void allocate(std::vector<Eigen::Vector3i>&& pos) {
     alloc_pos = std::move(pos);
-    values.reset(new float[alloc_pos.size() * static_cast<std::size_t>(kBrickSize)]);
-    built.reset(new std::atomic<std::uint8_t>[alloc_pos.size()]);
-    for (std::size_t i = 0; i < alloc_pos.size(); ++i) built[i].store(0, std::memory_order_relaxed);
+    const std::size_t blocks = alloc_pos.size() * kBlocksPerBrick;
+    values.reset(new float[blocks * static_cast<std::size_t>(kBlockSize)]);
+    built.reset(new std::atomic<std::uint8_t>[blocks]);
+    for (std::size_t i = 0; i < blocks; ++i) built[i].store(0, std::memory_order_relaxed);
+    brick_read.assign(alloc_pos.size(), 0);
   }
 
-  void ensure(std::int32_t id, const Vector3d& origin, double h, float clamp_in, float clamp_out) {
-    if (built[static_cast<std::size_t>(id)].load(std::memory_order_acquire)) return;
+  // The values of block `block` (bits x, y, z: the upper half of the brick on that axis) of
+  // band brick `id`, built on the first call.
+  const float* ensure(std::int32_t id, int block, const Vector3d& origin, double h, float clamp_in, float clamp_out) {
+    const std::size_t slot = static_cast<std::size_t>(id) * kBlocksPerBrick + static_cast<std::size_t>(block);
+    float* out = values.get() + slot * kBlockSize;
+    if (built[slot].load(std::memory_order_acquire)) return out;
     std::lock_guard<std::mutex> lock(mutex);
-    if (built[static_cast<std::size_t>(id)].load(std::memory_order_relaxed)) return;
+    if (built[slot].load(std::memory_order_relaxed)) return out;
     const auto t0 = std::chrono::steady_clock::now();
-    float* out = values.get() + static_cast<std::size_t>(id) * kBrickSize;
-    const Vector3d corner = origin + h * (kBrick * alloc_pos[static_cast<std::size_t>(id)]).cast<double>();
+    const Eigen::Vector3i node0 = kBrick * alloc_pos[static_cast<std::size_t>(id)] +
+                                  kBlockCells * Eigen::Vector3i(block % kBlocksPerAxis, (block / kBlocksPerAxis) % kBlocksPerAxis,
+                                                                block / (kBlocksPerAxis * kBlocksPerAxis));
+    const Vector3d corner = origin + h * node0.cast<double>();
     BrickFiller filler(tree, mesh, h, clamp_in, clamp_out);
-    static constexpr bool kAllLayers[8] = {true, true, true, true, true, true, true, true};
-    filler.fill(out, corner, kAllLayers);
+    filler.fill_lazy_block(out, corner);
     bool far = false;
-    nodes_exact += resolve_signs(out, corner, h, tree, mesh, clamp_in, clamp_out, &far);
-    ++bricks_built;
+    nodes_exact += resolve_signs(out, corner, h, tree, mesh, clamp_in, clamp_out, &far, kBlockNodes);
+    ++blocks_built;
+    if (!brick_read[static_cast<std::size_t>(id)]) {
+      brick_read[static_cast<std::size_t>(id)] = 1;
+      ++bricks_built;
+    }
     seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    built[static_cast<std::size_t>(id)].store(1, std::memory_order_release);
+    built[slot].store(1, std::memory_order_release);
+    return out;
   }
 
   const TriangleTree tree;  // refers to the mesh's triangles (the field keeps its mesh alive)
@@ -1021,8 +1054,9 @@ struct VesselSdf::Store {
   std::vector<Eigen::Vector3i> alloc_pos;
   std::unique_ptr<float[]> values;
   std::unique_ptr<std::atomic<std::uint8_t>[]> built;
-  std::mutex mutex;  // guards the counters below and serialises builds
-  std::int64_t bricks_built = 0, nodes_exact = 0;
+  std::mutex mutex;  // guards brick_read and the counters below, and serialises builds
+  std::vector<std::uint8_t> brick_read;
+  std::int64_t bricks_built = 0, blocks_built = 0, nodes_exact = 0;
   double seconds = 0.0;
 };
 
@@ -1042,10 +1076,12 @@ SdfStats VesselSdf::stats() const {
   if (lazy_) {
     std::lock_guard<std::mutex> lock(store_->mutex);
     s.bricks_allocated = store_->bricks_built;
+    s.blocks_built = store_->blocks_built;
     s.nodes_exact = store_->nodes_exact;
     s.lazy_build_seconds = store_->seconds;
-    s.memory_bytes = static_cast<std::size_t>(store_->bricks_built) * kBrickSize * sizeof(float) +
-                     brick_index_.capacity() * sizeof(std::int32_t);
+    s.memory_bytes = static_cast<std::size_t>(store_->blocks_built) * kBlockSize * sizeof(float) +
+                     brick_index_.capacity() * sizeof(std::int32_t) +
+                     store_->alloc_pos.size() * (kBlocksPerBrick + 1 + sizeof(Eigen::Vector3i));
   }
   return s;
 }
@@ -1182,7 +1218,6 @@ VesselSdf::VesselSdf(std::shared_ptr<const VesselMesh> mesh, const SdfOptions& o
   stats_.lazy = options.lazy;
   if (lazy_) {
     store_->allocate(std::move(alloc_pos));
-    data_ = store_->values.get();
     stats_.build_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return;
   }
@@ -1295,11 +1330,23 @@ DistanceSample VesselSdf::sample(const Vector3d& p) const {
   const std::int32_t code =
       brick_index_[(static_cast<std::size_t>(iz / kBrick) * nb_.y() + iy / kBrick) * nb_.x() + ix / kBrick];
   if (code < 0) return {code == kFarInside ? kFarValue : -kFarValue, Vector3d::Zero(), false};
-  if (lazy_) store_->ensure(code, origin_, h_, clamp_in_, clamp_out_);
-
-  const float* c = data_ + static_cast<std::size_t>(code) * kBrickSize +
-                   ((iz % kBrick) * kBrickNodes + (iy % kBrick)) * kBrickNodes + (ix % kBrick);
-  constexpr int sy = kBrickNodes, sz = kBrickNodes * kBrickNodes;
+  int lx = ix % kBrick, ly = iy % kBrick, lz = iz % kBrick;
+  const float* c;
+  int sy, sz;
+  if (lazy_) {
+    const int bx = lx / kBlockCells, by = ly / kBlockCells, bz = lz / kBlockCells;
+    c = store_->ensure(code, bx + kBlocksPerAxis * (by + kBlocksPerAxis * bz), origin_, h_, clamp_in_, clamp_out_);
+    lx -= kBlockCells * bx;
+    ly -= kBlockCells * by;
+    lz -= kBlockCells * bz;
+    sy = kBlockNodes;
+    sz = kBlockNodes * kBlockNodes;
+  } else {
+    c = data_ + static_cast<std::size_t>(code) * kBrickSize;
+    sy = kBrickNodes;
+    sz = kBrickNodes * kBrickNodes;
+  }
+  c += (lz * sy + ly) * sy + lx;
   const double fx = u.x() - ix, fy = u.y() - iy, fz = u.z() - iz;
   const float f000 = c[0], f100 = c[1], f010 = c[sy], f110 = c[sy + 1];
   const float f001 = c[sz], f101 = c[sz + 1], f011 = c[sz + sy], f111 = c[sz + sy + 1];

@@ -311,7 +311,7 @@ class VesselSdf:
     FAR_VALUE: typing.ClassVar[float] = 1.0
     def __init__(self, mesh: VesselMesh, *, spacing: typing.SupportsFloat | typing.SupportsIndex = 0.00025, band: typing.SupportsFloat | typing.SupportsIndex = 0.002, band_outside: typing.SupportsFloat | typing.SupportsIndex = 0.001, threads: typing.SupportsInt | typing.SupportsIndex = 0, lazy: bool = False) -> None:
         """
-        spacing: grid step, m; band: depth into the lumen covered by the field, m; band_outside: distance outside the wall covered, m; threads: build threads (0 = all cores; an eager build only); lazy: build each brick's values on its first read (same values as the eager build).
+        spacing: grid step, m; band: depth into the lumen covered by the field, m; band_outside: distance outside the wall covered, m; threads: build threads (0 = all cores; an eager build only); lazy: build each block's values (an eighth of a brick) on its first read (the eager build's values).
         """
     def __repr__(self) -> str:
         ...
@@ -359,7 +359,7 @@ class VesselSdf:
     @property
     def stats(self) -> dict:
         """
-        statistics (a lazy field's grow as it is read): lazy, bricks_allocated (holding values), bricks_band (that may hold band points), bricks_total, nodes_exact, memory_bytes, build_seconds (construction), lazy_build_seconds (bricks built on first read)
+        statistics (a lazy field's grow as it is read): lazy, bricks_allocated (holding values; lazy: read), blocks_built (lazy: eighths of bricks built), bricks_band (that may hold band points), bricks_total, nodes_exact, memory_bytes, build_seconds (construction), lazy_build_seconds (time building blocks on first read)
         """
 class SimulationSnapshot:
     """

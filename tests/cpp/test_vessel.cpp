@@ -609,62 +609,93 @@ TEST(VesselSdf, ThreadCountDoesNotChangeTheField) {
   }
 }
 
-// A lazy field builds a brick on its first read and gives the eager build's values bit for bit,
-// whatever order the bricks are read in; it holds only the bricks read.
-TEST(VesselSdf, LazyFieldEqualsEagerBitForBit) {
+// A lazy field builds a block (an eighth of a brick) on its first read and holds only the blocks
+// read; its values are the eager build's up to float rounding where faces tie for the nearest
+// (nearly always the same bits), and they do not depend on the order of the reads, bit for bit.
+TEST(VesselSdf, LazyFieldEqualsEagerAndIgnoresReadOrder) {
   auto mesh = std::make_shared<const VesselMesh>(icosphere(4e-3, 4));
   SdfOptions lazy_o;
   lazy_o.lazy = true;
-  const VesselSdf eager(mesh), lazy(mesh, lazy_o);
+  const VesselSdf eager(mesh), lazy(mesh, lazy_o), reversed(mesh, lazy_o);
   EXPECT_TRUE(lazy.lazy());
   EXPECT_FALSE(eager.lazy());
   EXPECT_EQ(lazy.stats().bricks_allocated, 0);
+  EXPECT_EQ(lazy.stats().blocks_built, 0);
   EXPECT_EQ(lazy.stats().bricks_band, eager.stats().bricks_band);
-  // A few points first: only their bricks are built.
+  // A few points first: only their blocks are built.
   std::mt19937 rng(5);
   for (int i = 0; i < 3; ++i) {
     const Vector3d p = 4e-3 * Vector3d(1.0, 0.1 * i, 0.0).normalized();
     lazy.sample(p);
   }
-  EXPECT_GE(lazy.stats().bricks_allocated, 1);
-  EXPECT_LE(lazy.stats().bricks_allocated, 3);
+  EXPECT_GE(lazy.stats().blocks_built, 1);
+  EXPECT_LE(lazy.stats().blocks_built, 3);
+  EXPECT_LE(lazy.stats().bricks_allocated, lazy.stats().blocks_built);
   EXPECT_LT(lazy.stats().memory_bytes, eager.stats().memory_bytes);
-  for (int i = 0; i < 20000; ++i) {
-    const Vector3d p = uniform_in_box(rng, Vector3d::Constant(-7e-3), Vector3d::Constant(7e-3));
-    const DistanceSample se = eager.sample(p), sl = lazy.sample(p);
+  std::vector<Vector3d> pts;
+  for (int i = 0; i < 20000; ++i) pts.push_back(uniform_in_box(rng, Vector3d::Constant(-7e-3), Vector3d::Constant(7e-3)));
+  // Points on either side of the blocks' shared node layers, where a cell changes block.
+  for (int i = 0; i < 2000; ++i) {
+    const Vector3d p = (4e-3 + 1e-3 * (i % 7 - 3) / 3.0) * Vector3d(std::cos(0.01 * i), std::sin(0.01 * i), 0.3).normalized();
+    const double h = lazy.spacing();
+    for (double dx : {-0.01, 0.01}) {
+      Vector3d q = p;
+      q.x() = lazy.origin().x() + h * (4.0 * std::round((p.x() - lazy.origin().x()) / (4.0 * h)) + dx);
+      pts.push_back(q);
+    }
+  }
+  int same_bits = 0;
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const DistanceSample se = eager.sample(pts[i]), sl = lazy.sample(pts[i]);
     ASSERT_EQ(se.in_band, sl.in_band) << "point " << i;
-    ASSERT_EQ(se.value, sl.value) << "point " << i;
-    ASSERT_EQ(se.gradient, sl.gradient) << "point " << i;
+    ASSERT_NEAR(se.value, sl.value, 1e-9) << "point " << i;  // a few float ulps of a 1 mm distance
+    ASSERT_NEAR((se.gradient - sl.gradient).norm(), 0.0, 1e-5) << "point " << i;
+    same_bits += se.value == sl.value && se.gradient == sl.gradient;
+  }
+  EXPECT_GE(same_bits, static_cast<int>(0.999 * static_cast<double>(pts.size())));
+  for (std::size_t k = pts.size(); k-- > 0;) {
+    const DistanceSample a = lazy.sample(pts[k]), b = reversed.sample(pts[k]);
+    ASSERT_EQ(a.in_band, b.in_band) << "point " << k;
+    ASSERT_EQ(a.value, b.value) << "point " << k;
+    ASSERT_EQ(a.gradient, b.gradient) << "point " << k;
   }
   // Every band brick read (allocated ones hold values; all-clamped ones are kept by a lazy field).
-  EXPECT_GE(lazy.stats().bricks_allocated, eager.stats().bricks_allocated);
-  EXPECT_LE(lazy.stats().bricks_allocated, lazy.stats().bricks_band);
-  EXPECT_GT(lazy.stats().lazy_build_seconds, 0.0);
+  const SdfStats st = lazy.stats();
+  EXPECT_GE(st.bricks_allocated, eager.stats().bricks_allocated);
+  EXPECT_LE(st.bricks_allocated, st.bricks_band);
+  EXPECT_GT(st.blocks_built, st.bricks_allocated);
+  EXPECT_LE(st.blocks_built, 8 * st.bricks_allocated);
+  EXPECT_EQ(st.blocks_built, reversed.stats().blocks_built);
+  EXPECT_GT(st.lazy_build_seconds, 0.0);
 }
 
-// Concurrent first reads (simulations stepping in threads share one field) build each brick
-// once and see only finished bricks.
+// Concurrent first reads (simulations stepping in threads share one field) build each block
+// once and see only finished blocks: the values of a field read by one thread, bit for bit.
 TEST(VesselSdf, LazyFieldConcurrentReaders) {
   auto mesh = std::make_shared<const VesselMesh>(icosphere(4e-3, 4));
   SdfOptions lazy_o;
   lazy_o.lazy = true;
-  const VesselSdf eager(mesh), lazy(mesh, lazy_o);
+  const VesselSdf single(mesh, lazy_o), lazy(mesh, lazy_o);
   std::vector<Vector3d> pts;
   std::mt19937 rng(9);
   for (int i = 0; i < 20000; ++i) pts.push_back(uniform_in_box(rng, Vector3d::Constant(-6e-3), Vector3d::Constant(6e-3)));
+  std::vector<DistanceSample> want;
+  for (const Vector3d& p : pts) want.push_back(single.sample(p));
   std::vector<int> mismatches(4, 0);
   std::vector<std::thread> threads;
   for (int t = 0; t < 4; ++t)
     threads.emplace_back([&, t]() {
       // Each thread walks the points in its own order.
       for (std::size_t k = 0; k < pts.size(); ++k) {
-        const Vector3d& p = pts[(k * (2 * t + 1) + 97 * t) % pts.size()];
-        const DistanceSample se = eager.sample(p), sl = lazy.sample(p);
-        if (se.in_band != sl.in_band || se.value != sl.value) ++mismatches[static_cast<std::size_t>(t)];
+        const std::size_t i = (k * (2 * t + 1) + 97 * t) % pts.size();
+        const DistanceSample s = lazy.sample(pts[i]);
+        if (s.in_band != want[i].in_band || s.value != want[i].value || s.gradient != want[i].gradient)
+          ++mismatches[static_cast<std::size_t>(t)];
       }
     });
   for (auto& th : threads) th.join();
   for (int t = 0; t < 4; ++t) EXPECT_EQ(mismatches[static_cast<std::size_t>(t)], 0) << "thread " << t;
+  EXPECT_EQ(lazy.stats().blocks_built, single.stats().blocks_built);
   EXPECT_LE(lazy.stats().bricks_allocated, lazy.stats().bricks_band);
 }
 

@@ -304,7 +304,7 @@ def points_off_the_wall(lumen, n, lo_mm, hi_mm, rng):
 
 def test_lazy_field_equals_eager_on_an_arch(arch, arch_vessel):
     """The default (lazy) field against the eager build of the same mesh: bit for bit at points
-    around the wall, and holding only the bricks read."""
+    around the wall, and holding only the blocks read."""
     lazy = VesselMesh.from_lumen_mesh(arch[1]).distance_field()
     eager = arch_vessel.distance_field(lazy=False)
     assert lazy.lazy and not eager.lazy
@@ -314,6 +314,7 @@ def test_lazy_field_equals_eager_on_an_arch(arch, arch_vessel):
     assert np.array_equal(bl, be) and np.array_equal(vl, ve) and np.array_equal(gl, ge)
     st = lazy.stats
     assert 0 < st["bricks_allocated"] < st["bricks_band"]
+    assert st["bricks_allocated"] < st["blocks_built"] <= 8 * st["bricks_allocated"]
     assert st["memory_bytes"] < eager.stats["memory_bytes"]
 
 

@@ -129,17 +129,20 @@ struct SdfOptions {
   double band_outside = 1.0e-3;
   int threads = 0;  // build threads; 0 = std::thread::hardware_concurrency()
   // Lazy: only the brick index (which bricks hold band points, and the side of the others) is
-  // built up front; a brick's node values are computed on the first query that reads it. A wire
-  // visits a small part of the lumen, so a new vessel costs a fraction of the eager build, and
-  // resident memory grows only with the bricks read. Values are those of the eager build.
+  // built up front; node values are computed a block (an eighth of a brick) at a time, on the
+  // first query that reads it. A wire visits a small part of the lumen, so a new vessel costs a
+  // fraction of the eager build, and resident memory grows only with the blocks read. Values are
+  // those of the eager build (up to float rounding where two faces tie for the nearest).
   bool lazy = false;
 };
 
 struct SdfStats {
-  std::int64_t bricks_allocated = 0;  // bricks holding node values (lazy: those built so far)
+  std::int64_t bricks_allocated = 0;  // bricks holding node values (lazy: those read so far)
+  std::int64_t blocks_built = 0;      // lazy: blocks (8 per brick, 5^3 nodes each) built so far
   std::int64_t bricks_band = 0;       // bricks that may hold band points (all of them built when eager)
   std::int64_t bricks_total = 0;      // size of the dense brick index grid
-  std::int64_t nodes_exact = 0;       // nodes holding an exact value (the rest are clamped)
+  std::int64_t nodes_exact = 0;       // nodes holding an exact value (the rest are clamped; lazy:
+                                      // per block, so nodes two blocks share count twice)
   std::size_t memory_bytes = 0;       // brick values (lazy: those built) + index grid
   double build_seconds = 0.0;         // construction
   double lazy_build_seconds = 0.0;    // lazy: time spent building bricks on first read so far
@@ -164,9 +167,15 @@ struct SdfStats {
 // Lipschitz bound from the sub-block centre; each node scans its sub-block's short list, seeded
 // with the previous node's triangle. Each node is computed once (a brick copies its +x/+y/+z face
 // layer from the allocated neighbours). Exact: the same values as a full nearest search.
-// Lazy (SdfOptions::lazy): steps up to the brick index run at construction; a brick's values are
-// computed, all its 9^3 nodes itself, when sample() first reads it, under a lock, and published
-// to other readers only when complete. The values equal the eager build's (tested bit for bit).
+// Lazy (SdfOptions::lazy): steps up to the brick index run at construction; values are stored
+// per block instead: a brick's 2 x 2 x 2 blocks of 4^3 cells hold 5^3 nodes each (the middle
+// node layer twice), so every cell lies in one block, and a block's nodes are computed (one
+// candidate list from the tree, then the per-node scans) when sample() first reads it, under a
+// lock, and published to other readers only when complete. A wire reads about half of the
+// blocks of the bricks it passes. Each block's values are a function of the mesh and the block
+// alone (a fresh search per block), so they do not depend on the order of the reads: the same
+// queries give the same bits. They equal the eager build's up to float rounding where two faces
+// tie for the nearest (the eager build carries its search hint from brick to brick).
 //
 // sample(p): O(1), no heap allocation once its brick is built; trilinear value and gradient of the interpolant. Outside
 // the band's bricks it returns in_band = false, gradient 0 and value = +kFarValue (far inside
@@ -216,8 +225,8 @@ class VesselSdf {
   Eigen::Vector3i nb_ = Eigen::Vector3i::Zero();  // bricks per axis
   std::vector<std::int32_t> brick_index_;        // nb_x * nb_y * nb_z, x fastest
   std::vector<float> values_;                     // eager: kBrickSize per allocated brick, x fastest
-  const float* data_ = nullptr;                   // the brick values (values_ or the lazy store's)
-  std::unique_ptr<Store> store_;                  // triangles, their tree, the lazy bricks
+  const float* data_ = nullptr;                   // eager: values_.data()
+  std::unique_ptr<Store> store_;                  // triangles, their tree, the lazy blocks
   bool lazy_ = false;
   SdfStats stats_;
 };

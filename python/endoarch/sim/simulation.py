@@ -57,8 +57,8 @@ class Simulation:
     :meth:`SimulationOptions.updated`), and ``self.options`` is the result.
     ``exact_contact``: the wall is queried on the mesh itself instead of the sampled distance
     field. ``sdf_spacing`` (mm) is the field's grid spacing; ``lazy_field``: the field builds
-    each brick on its first read (the same values as the eager build that False asks for, which
-    costs seconds up front).
+    each block (an eighth of a brick) on its first read (the values of the eager build that False
+    asks for, which costs seconds up front).
 
     ``step(translation_speed, rotation_speed, duration)`` in mm/s and rad/s (clipped to
     ``max_translation_speed`` / ``max_rotation_speed``); a failed step raises

@@ -14,9 +14,11 @@ gradient points away from the wall into the lumen.
   ``endoarch._core.VesselMesh``.
 - ``VesselMesh.distance_field(spacing_mm, band_mm, band_outside_mm, lazy=True)``: the narrow-band
   SDF, made once per option set and kept (shared by every simulation on this vessel). Lazy by
-  default: only its brick index is built up front (tens of ms) and each brick's values on the
-  first query that reads it, so a new vessel costs a fraction of the eager build (seconds) and
-  holds only the bricks the wire visited. The values are the same either way.
+  default: only its brick index is built up front (tens of ms) and the values of each block (an
+  eighth of a brick) on the first query that reads it, so a new vessel costs a fraction of the
+  eager build (seconds) and holds only the blocks the wire visited. The values are the same
+  either way (up to float rounding where two faces tie for the nearest), and the same queries
+  give the same bits whatever the order of the reads.
 """
 
 from __future__ import annotations
@@ -168,8 +170,9 @@ class VesselMesh:
         cannot resolve the band); ``band_mm``: depth into the
         lumen the field covers; ``band_outside_mm``: distance outside the wall it covers (a wire
         point never gets far out); ``threads``: build threads of an eager build, 0 = all cores;
-        ``lazy``: build each brick of the field when a query first reads it (the values are
-        those of the eager build; ``sdf.stats`` counts the bricks built). Query with ``sdf.sample(points_m)`` -> (values (N,) m, gradients
+        ``lazy``: build each block of the field (an eighth of a brick) when a query first reads
+        it (the values are those of the eager build; ``sdf.stats`` counts the bricks read and
+        the blocks built). Query with ``sdf.sample(points_m)`` -> (values (N,) m, gradients
         (N, 3), in_band (N,)); ``sdf.sample_exact`` is the exact reference path.
         """
         for name, value in (("spacing_mm", spacing_mm), ("band_mm", band_mm), ("band_outside_mm", band_outside_mm)):
