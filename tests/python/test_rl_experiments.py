@@ -8,6 +8,7 @@ import dataclasses
 import json
 import re
 import shlex
+import shutil
 
 import pytest
 
@@ -195,6 +196,8 @@ def test_tiny_seed_count_grid_runs_skips_resumes_and_collects(tmp_path, capsys):
         evals = _rows(out / "cells" / cell / "eval.csv")
         earlier = [float(e["success"]) for e in evals if int(e["env_steps"]) < s["env_steps"]]
         assert r["halfway_success"] == (repr(earlier[-1]) if earlier else "")
+        losses = [float(x["q1_loss"]) for x in _rows(out / "cells" / cell / "learner.csv") if x["q1_loss"]]
+        assert float(r["q1_loss_max"]) == max(losses)
     md = (out / "table.md").read_text()
     assert "| lstm-seeds2 | lstm | 2 seeds [0, 2) |" in md and "Not finished yet (1 of 3): lstm-random" in md
     assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -224,11 +227,22 @@ def test_tiny_seed_count_grid_runs_skips_resumes_and_collects(tmp_path, capsys):
     assert exp.run(exp.select(["lstm-seeds2"]), progress=False, log=lambda *_: None) == [("lstm-seeds2", "resumed")]
     assert exp.state(exp.cells[1]) == "done"
 
-    # --collect rebuilds table and figure from the finished cells only
+    # --collect rebuilds table and figure from the finished cells only (from the committed copies
+    # where the run is gone); a critic whose loss ran away is marked (here by a learner.csv
+    # edited to hold one)
+    shutil.rmtree(tmp_path / "runs" / "seed-count" / "lstm-seeds1")
     (out / "table.csv").unlink()
     (out / "figure.png").unlink()
+    learner = out / "cells" / "lstm-seeds1" / "learner.csv"
+    lines = learner.read_text().splitlines()
+    cols = lines[1].split(",")
+    cols[1] = "4.5e10"
+    learner.write_text("\n".join([lines[0], ",".join(cols), *lines[2:]]) + "\n")
     assert cli.main([*common, "--collect"]) == 0
-    assert {r["cell"] for r in _rows(out / "table.csv")} == {"lstm-seeds1", "lstm-seeds2"}
+    rows = {r["cell"]: r for r in _rows(out / "table.csv")}
+    assert set(rows) == {"lstm-seeds1", "lstm-seeds2"} and float(rows["lstm-seeds1"]["q1_loss_max"]) == 4.5e10
+    md = (out / "table.md").read_text()
+    assert "| 4.5e+10 (unstable) |" in md and md.count("(unstable)") == 1
     assert (out / "figure.png").stat().st_size > 0
 
 

@@ -84,6 +84,10 @@ SMALL_FILES = ("config.json", "eval.csv", "summary.json", "curves.png")
 LEARNER_TAGS = ("train/q1_loss", "train/q2_loss", "train/q_mean", "train/alpha", "train/entropy",
                 "train/policy_loss")
 BEST_MAX_BYTES = 10 * 2**20
+# A cell whose critic's Q1 loss went above this (learner.csv) is marked unstable in the table and
+# figure: most cells of the grids stay under 5, and with rewards x 20 a loss of 20 means errors of
+# about the worth of reaching the target.
+UNSTABLE_Q_LOSS = 20.0
 
 # TrainConfig fields that define a grid (its training sets and protocol) or are set by the
 # runner: an override of one would silently change what the experiment measures.
@@ -267,6 +271,11 @@ def export_learner_log(tb_dir: Path, out: Path) -> bool:
         for st in steps:
             w.writerow([st, *(repr(series[t][st]) if st in series[t] else "" for t in tags)])
     return True
+
+
+def _unstable(row: dict) -> bool:
+    loss = row.get("q1_loss_max", "")
+    return loss != "" and float(loss) > UNSTABLE_Q_LOSS
 
 
 def _read_json(path: Path) -> dict:
@@ -660,9 +669,19 @@ class Experiment:
         with open(path, newline="") as f:
             return [float(r["success"]) for r in csv.DictReader(f) if int(r["env_steps"]) < final_steps]
 
+    def _q1_loss_max(self, cell: Cell) -> float | str:
+        """The largest Q1 loss in the cell's learner.csv ("" without one)."""
+        path = self._cell_file(cell, "learner.csv")
+        if path is None:
+            return ""
+        with open(path, newline="") as f:
+            losses = [float(r["q1_loss"]) for r in csv.DictReader(f) if r.get("q1_loss")]
+        return max(losses) if losses else ""
+
     def row(self, cell: Cell) -> dict[str, Any]:
         """A table row from the cell's summary.json (its final evaluation), with the success of
-        its evaluation halfway (eval.csv; empty if it had none)."""
+        its evaluation halfway (eval.csv; empty if it had none) and its critic's largest Q1 loss
+        (learner.csv; empty without one)."""
         s = self._summary(cell)
         if s is None:
             raise ValueError(f"{self.name}: cell {cell.name} has no summary.json")
@@ -674,7 +693,7 @@ class Experiment:
         return {"cell": cell.name, "embedder": cell.embedder, "training_set": cell.training_set,
                 "value": "" if cell.value is None else cell.value, "baseline": cell.baseline,
                 "success": float(fe["success"]), "ci95_lo": lo, "ci95_hi": hi, "successes": k,
-                "halfway_success": earlier[-1] if earlier else "",
+                "halfway_success": earlier[-1] if earlier else "", "q1_loss_max": self._q1_loss_max(cell),
                 "eval_episodes": n, "env_steps": int(s["env_steps"]), "train_episodes": int(s["episodes"]),
                 "updates": int(s["updates"]), "hours": round(float(s["wall_s"]) / 3600.0, 3),
                 "stop_reason": s.get("stop_reason", "")}
@@ -689,7 +708,8 @@ class Experiment:
         out = self.results_dir / self.name
         out.mkdir(parents=True, exist_ok=True)
         fields = ["cell", "embedder", "training_set", "value", "baseline", "success", "ci95_lo", "ci95_hi",
-                  "successes", "halfway_success", "eval_episodes", "env_steps", "train_episodes", "updates", "hours", "stop_reason"]
+                  "successes", "halfway_success", "q1_loss_max", "eval_episodes", "env_steps", "train_episodes",
+                  "updates", "hours", "stop_reason"]
         with open(out / "table.csv", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=fields)
             w.writeheader()
@@ -719,22 +739,25 @@ class Experiment:
         lines = [f"# {self.spec.title}", "",
                  f"Evaluation: the {self.eval_episodes()} entries of `{self.evalset_path.name}` ({p.description}), "
                  "150-step episodes; the final evaluation of each cell, with its 95% Wilson interval, and "
-                 "the success of its evaluation halfway. Each cell's learner.csv holds its critic's losses.",
+                 "the success of its evaluation halfway. Each cell's learner.csv holds its critic's losses; "
+                 f"the table gives the largest Q1 loss, marked unstable above {UNSTABLE_Q_LOSS:g}.",
                  f"Budget per cell: {self.steps} exploration steps (training capped at "
                  f"{self.max_minutes if self.max_minutes is not None else 'no'} minutes), the quick preset's "
                  f"recipe with one update per {STEPS_PER_UPDATE:g} steps (exploration waits for the learner), "
                  "each training arch kept for 4 episodes" +
                  (f"; overrides: {' '.join(self.overrides)}" if self.overrides else "") + ".", "",
-                 "| cell | embedder | training set | success (95% interval) | reached / episodes | halfway | steps | "
-                 "training episodes | updates | hours | stop |",
-                 "|---|---|---|---|---|---|---|---|---|---|---|"]
+                 "| cell | embedder | training set | success (95% interval) | reached / episodes | halfway | "
+                 "max Q1 loss | steps | training episodes | updates | hours | stop |",
+                 "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             base = " (baseline)" if r["baseline"] else ""
             half = "-" if r["halfway_success"] == "" else f"{100 * r['halfway_success']:.1f}%"
+            loss = "-" if r["q1_loss_max"] == "" else f"{r['q1_loss_max']:.3g}" + (
+                " (unstable)" if r["q1_loss_max"] > UNSTABLE_Q_LOSS else "")
             lines.append(f"| {r['cell']} | {r['embedder']} | {r['training_set']}{base} | "
                          f"{100 * r['success']:.1f}% ({100 * r['ci95_lo']:.1f}-{100 * r['ci95_hi']:.1f}%) | "
-                         f"{r['successes']} / {r['eval_episodes']} | {half} | {r['env_steps']} | {r['train_episodes']} | "
-                         f"{r['updates']} | {r['hours']:.3f} | {r['stop_reason']} |")
+                         f"{r['successes']} / {r['eval_episodes']} | {half} | {loss} | {r['env_steps']} | "
+                         f"{r['train_episodes']} | {r['updates']} | {r['hours']:.3f} | {r['stop_reason']} |")
         differs = [(c.name, self.differs(c)) for c in cells if c in self.cells]
         differs = [(n, d) for n, d in differs if d]
         if differs:
@@ -782,6 +805,10 @@ class Experiment:
                 half = [(xi, 100 * r["halfway_success"]) for xi, r in zip(x, pts) if r.get("halfway_success", "") != ""]
                 if half:  # where a cell ended far from its halfway evaluation, this shows it
                     ax.plot(*zip(*half), "_", color=color, ms=10, mew=1.5, label=f"{emb} halfway")
+                bad = [(xi, yi) for xi, yi, r in zip(x, y, pts) if _unstable(r)]
+                if bad:
+                    ax.plot(*zip(*bad), "o", mfc="none", mec="red", ms=13, mew=1.5,
+                            label=f"{emb}: critic unstable (Q1 loss > {UNSTABLE_Q_LOSS:g})")
             for r in rows:
                 if r["embedder"] == emb and r["baseline"]:
                     what = "random seed" if r["value"] == "" else "full range"
