@@ -723,8 +723,11 @@ class Experiment:
         if not rows:
             return
         best = max(range(len(rows)), key=lambda i: (rows[i]["success"], -i))
-        src = next((d / "best.pt" for d in self._file_dirs(cells[best])[1::2] if (d / "best.pt").is_file()),
-                   self.run_dir(cells[best]) / "best.pt")  # its run's, else its twin's run's
+        runs = [self.run_dir(cells[best])]  # its run, else its twin's run
+        twin = self.twin(cells[best])
+        if twin is not None:
+            runs.append(twin[0].run_dir(twin[1]))
+        src = next((d / "best.pt" for d in runs if (d / "best.pt").is_file()), runs[0] / "best.pt")
         out = self.results_dir / self.name
         if not src.is_file() or src.stat().st_size > BEST_MAX_BYTES:
             return
