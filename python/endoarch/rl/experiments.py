@@ -756,7 +756,7 @@ class Experiment:
             base = " (baseline)" if r["baseline"] else ""
             half = "-" if r["halfway_success"] == "" else f"{100 * r['halfway_success']:.1f}%"
             loss = "-" if r["q1_loss_max"] == "" else f"{r['q1_loss_max']:.3g}" + (
-                " (unstable)" if r["q1_loss_max"] > UNSTABLE_Q_LOSS else "")
+                " (unstable)" if _unstable(r) else "")
             lines.append(f"| {r['cell']} | {r['embedder']} | {r['training_set']}{base} | "
                          f"{100 * r['success']:.1f}% ({100 * r['ci95_lo']:.1f}-{100 * r['ci95_hi']:.1f}%) | "
                          f"{r['successes']} / {r['eval_episodes']} | {half} | {loss} | {r['env_steps']} | "
