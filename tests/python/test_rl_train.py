@@ -56,6 +56,23 @@ def test_tiny_run_trains_evaluates_checkpoints_and_resumes(tmp_path, embedder):
     assert a.shape == (2,) and np.all(np.abs(a) <= 1)
 
 
+def test_a_learner_behind_its_exploration_makes_the_due_updates_before_it_ends(tmp_path, monkeypatch):
+    # Episodes arriving in bursts (many workers, a loaded learner) leave the learner behind:
+    # at most 25 updates per loop pass. The run still ends with exactly the updates its steps
+    # are due, not with whatever the lag was when the last episode came in.
+    from endoarch.rl.train import Trainer
+    real_collect = Trainer._collect
+    passes = []
+
+    def bursty(self, source):
+        passes.append(self._due_updates() - self.sac.updates)
+        return sum(real_collect(self, source) for _ in range(12))  # ~240 steps: ~60 updates due
+    monkeypatch.setattr(Trainer, "_collect", bursty)
+    s = train(_tiny(tmp_path, "total_steps=600", "eval_every=100000"), progress=False)
+    assert max(passes) > 25  # the learner was behind at some pass
+    assert s["env_steps"] >= 600 and s["updates"] == int((s["env_steps"] - 40) / 4) + 1
+
+
 FULL_TINY = ["embed_dim=8", "hidden=[16, 16]", "batch_size=4", "window=6", "burn_in=3",
              "max_episode_steps=20", "heatup_steps=40", "steps_per_update=4", "total_steps=160",
              "eval_every=80", "eval_episodes=2", "eval_max_steps=15", "checkpoint_every=80",

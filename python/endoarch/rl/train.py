@@ -310,6 +310,11 @@ class Trainer:
                 self._evaluate_when_due()
                 self._checkpoint_when_due()
                 progress.report()
+            if stop_reason == "total_steps":
+                # A run of N steps makes exactly the updates N steps are due, however far the
+                # learner lagged behind its workers (or a checkpoint it resumed from) at the end.
+                while self.sac.updates < self._due_updates():
+                    self._update()
             finished = True
         finally:
             source.close()
