@@ -409,12 +409,20 @@ class TriangleTree {
     order_.resize(static_cast<std::size_t>(n));
     centroid_.resize(static_cast<std::size_t>(n));
     normal_.resize(static_cast<std::size_t>(n));
+    edge_normal_.resize(static_cast<std::size_t>(n));
     box_.resize(static_cast<std::size_t>(n));
     for (int i = 0; i < n; ++i) {
       const auto& t = tri[static_cast<std::size_t>(i)];
       order_[static_cast<std::size_t>(i)] = i;
       centroid_[static_cast<std::size_t>(i)] = (t[0] + t[1] + t[2]) / 3.0;
-      normal_[static_cast<std::size_t>(i)] = (t[1] - t[0]).cross(t[2] - t[0]).normalized();
+      const Vector3d nf = (t[1] - t[0]).cross(t[2] - t[0]).normalized();
+      normal_[static_cast<std::size_t>(i)] = nf;
+      // Outward in-plane edge normals, (edge direction) x n for the winding that gave n, in the
+      // float the candidate lists hold: computed once here, not for every block that lists the face.
+      for (int k = 0; k < 3; ++k) {
+        const Vector3d m = (t[(k + 1) % 3] - t[k]).cross(nf).normalized();
+        for (int a = 0; a < 3; ++a) edge_normal_[static_cast<std::size_t>(i)][3 * k + a] = static_cast<float>(m[a]);
+      }
       Box& b = box_[static_cast<std::size_t>(i)];
       for (int a = 0; a < 3; ++a) {
         b.lo[a] = std::min({t[0][a], t[1][a], t[2][a]});
@@ -499,6 +507,8 @@ class TriangleTree {
 
   const Box& box(int f) const { return box_[static_cast<std::size_t>(f)]; }
   const Vector3d& normal(int f) const { return normal_[static_cast<std::size_t>(f)]; }
+  // Edge k's outward in-plane normal of face f: components 3k..3k+2.
+  const std::array<float, 9>& edge_normals(int f) const { return edge_normal_[static_cast<std::size_t>(f)]; }
   const std::array<Vector3d, 3>& triangle(int f) const { return tri_[static_cast<std::size_t>(f)]; }
   double sq_distance(const Vector3d& p, int f) const { return closest(p, f).squared_distance; }
   TriangleClosest closest(const Vector3d& p, int f) const {
@@ -566,6 +576,7 @@ class TriangleTree {
   const std::vector<std::array<Vector3d, 3>>& tri_;
   std::vector<int> order_;
   std::vector<Vector3d> centroid_, normal_;
+  std::vector<std::array<float, 9>> edge_normal_;
   std::vector<Box> box_;
   std::vector<Node> nodes_;
 };
@@ -634,10 +645,11 @@ class FaceList {
       const Vector3d& n = tree.normal(f);
       const auto& t = tree.triangle(f);
       set(i, 0, n, n.dot(t[0] - origin));
+      const auto& m = tree.edge_normals(f);
       for (int k = 0; k < 3; ++k) {
-        // Outward in-plane edge normal: (edge direction) x n for the winding that gave n.
-        const Vector3d m = (t[(k + 1) % 3] - t[k]).cross(n).normalized();
-        set(i, 1 + k, m, m.dot(t[k] - origin));
+        // The offset with the float normal the list holds, so the plane is the one tested.
+        const Vector3d mk(m[3 * k], m[3 * k + 1], m[3 * k + 2]);
+        set(i, 1 + k, mk, mk.dot(t[k] - origin));
       }
       face_[static_cast<std::size_t>(i)] = f;
     }
@@ -1035,8 +1047,11 @@ struct VesselSdf::Store {
                                   kBlockCells * Eigen::Vector3i(block % kBlocksPerAxis, (block / kBlocksPerAxis) % kBlocksPerAxis,
                                                                 block / (kBlocksPerAxis * kBlocksPerAxis));
     const Vector3d corner = origin + h * node0.cast<double>();
-    BrickFiller filler(tree, mesh, h, clamp_in, clamp_out);
-    filler.fill_lazy_block(out, corner);
+    // One filler for all blocks (its scratch lists keep their capacity); a fresh hint for each,
+    // so that a block's values do not depend on which block was built before it.
+    if (!filler) filler = std::make_unique<BrickFiller>(tree, mesh, h, clamp_in, clamp_out);
+    filler->hint = -1;
+    filler->fill_lazy_block(out, corner);
     bool far = false;
     nodes_exact += resolve_signs(out, corner, h, tree, mesh, clamp_in, clamp_out, &far, kBlockNodes);
     ++blocks_built;
@@ -1054,7 +1069,8 @@ struct VesselSdf::Store {
   std::vector<Eigen::Vector3i> alloc_pos;
   std::unique_ptr<float[]> values;
   std::unique_ptr<std::atomic<std::uint8_t>[]> built;
-  std::mutex mutex;  // guards brick_read and the counters below, and serialises builds
+  std::mutex mutex;  // guards brick_read, the filler and the counters below, and serialises builds
+  std::unique_ptr<BrickFiller> filler;
   std::vector<std::uint8_t> brick_read;
   std::int64_t bricks_built = 0, blocks_built = 0, nodes_exact = 0;
   double seconds = 0.0;
