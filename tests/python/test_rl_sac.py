@@ -255,3 +255,26 @@ def test_spaces_that_are_not_flat_vectors_are_refused():
         SAC(cfg, spaces.Box(-1, 1, (4, 4), np.float32), ACT_SPACE)
     with pytest.raises(ValueError, match="action_space must be a 1-D space.*Discrete"):
         SAC(cfg, OBS_SPACE, spaces.Discrete(3))
+
+
+@pytest.mark.parametrize("reward, bound", [(50.0, 2.0), (-50.0, -1.0)])
+def test_q_target_range_bounds_every_td_target(reward, bound):
+    # Rewards far beyond the bounds put every unbounded target near the reward itself; bounded,
+    # each target is the bound, so their mean is the bound exactly.
+    rep = EpisodeReplay(100, 16, 2)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        rep.add(Episode(rng.uniform(-1, 1, (9, 16)), rng.uniform(-1, 1, (8, 2)), np.full(8, reward), terminated=False))
+    for q_range, expect in ((None, None), ([-1.0, 2.0], bound)):
+        torch.manual_seed(0)
+        out = _sac("ff", q_target_range=q_range).update(rep.sample(np.random.default_rng(1), 4, "episodes"))
+        if expect is None:
+            assert abs(out["q_mean"] - reward) < 0.3 * abs(reward)
+        else:
+            assert out["q_mean"] == expect
+
+
+@pytest.mark.parametrize("bad", [[1.0, 0.0], [2.0, 2.0], [0.0], [0.0, 1.0, 2.0], ["a", 1.0], [0.0, math.inf]])
+def test_q_target_range_must_be_two_increasing_numbers(bad):
+    with pytest.raises(ValueError, match="q_target_range"):
+        TrainConfig(q_target_range=bad).validate()

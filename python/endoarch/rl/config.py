@@ -86,6 +86,11 @@ class TrainConfig:
     """Target entropy of the temperature loss (-|A|)."""
     grad_clip: float = 10.0
     """Gradient-norm clip per optimiser step (0 = off)."""
+    q_target_range: list[float] | None = None
+    """[lo, hi]: bounds on the critics' TD targets, in the learner's units (rewards times
+    reward_scale); None = unbounded, the paper's. A critic that runs away bootstraps its own
+    growth (seen: mean targets of 9e4 where the soft return lies within about -40 to 50);
+    bounds a little beyond the return's range stop that without touching a healthy critic."""
     batch_size: int = 32
     """Sequences per gradient update."""
     sampling: str = "episodes"
@@ -252,6 +257,9 @@ class TrainConfig:
             raise ValueError(f"hidden must be a non-empty list of layer widths, got {self.hidden!r}")
         if self.exploration_noise < 0 or self.grad_clip < 0:
             raise ValueError("exploration_noise and grad_clip must be >= 0")
+        r = self.q_target_range
+        if r is not None and not (len(r) == 2 and r[0] < r[1]):
+            raise ValueError(f"q_target_range must be None or [lo, hi] with lo < hi, got {r!r}")
         for name in ("seed_range", "eval_seed_range"):
             r = getattr(self, name)
             if r is not None and not (isinstance(r, (list, tuple)) and len(r) == 2

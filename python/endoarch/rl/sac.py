@@ -129,6 +129,8 @@ class SAC:
             zt_next = zt_all[:, 1:][loss_steps]
             q_next = torch.min(self.q1_target(zt_next, a_next), self.q2_target(zt_next, a_next))
             y = rew + self.cfg.gamma * (1.0 - done) * (q_next - alpha * logp_next)
+            if self.cfg.q_target_range is not None:
+                y = y.clamp(*self.cfg.q_target_range)
 
         out = {}
         # Critics: one backward of the sum (their parameters are disjoint: Q1 + embedder, Q2),
