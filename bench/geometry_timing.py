@@ -21,6 +21,13 @@ machine's drift and load fall on both alike and each process's resident memory h
 geometries. The main figures are those of the
 current defaults; the candidate's sit under ``"candidate"``.
 
+The first geometries of a process cost more than the later ones (measured: 0.40 s for an arch
+that took 0.18 s when meshed again later in the same process; the fresh arrays' page faults, 30,000
+against 5,000): a training worker pays that once. So ``--warmup`` geometries (default 1, the
+largest the distribution draws: type II at width and height scale 1.3, and one episode in it) run
+first and are reported apart (``warmup``), not in the figures of the measured arches, which are
+the same arches as without it.
+
 Resident memory is read after each arch while the last ``--cache`` geometries are kept alive, as
 the environment's geometry cache does; its growth over the cached count is the memory per
 cached geometry. Ends with one JSON line of the figures, also written to ``--out`` with the
@@ -80,10 +87,19 @@ class Runner:
             pass
         self.rss0 = rss_mb()
 
-    def arch(self, i: int) -> dict:
+    def warmup(self) -> dict:
+        """One geometry and episode as the measured ones, the largest the distribution draws,
+        from its own generator (the measured arches stay the same); not cached."""
+        big = GeometryDistribution(arch_types=("II",), width_scale=(1.3, 1.3), height_scale=(1.3, 1.3),
+                                   diameter_scale=self.dist.diameter_scale)
+        row = self.arch(-1, big.sample(np.random.default_rng([self.args.seed, 1])))
+        self.cache.pop(-1)
+        return row
+
+    def arch(self, i: int, arch=None) -> dict:
         args, wall, cpu = self.args, time.perf_counter, time.process_time
         c0, t0 = cpu(), wall()
-        arch = self.dist.sample(self.rng)
+        arch = self.dist.sample(self.rng) if arch is None else arch
         t1 = wall()
         stages: dict = {}
         lumen = build_lumen_mesh(arch.branches.values(), timings=stages, **self.mesh_options)
@@ -99,7 +115,7 @@ class Runner:
                "vessel_mesh_s": t3 - t2, "field_index_s": t4 - t3, "simulation_s": t5 - t4,
                "before_first_step_s": t5 - t0, "before_first_step_cpu_s": c5 - c0}
 
-        cmd_rng = np.random.default_rng(args.seed * 100_003 + i)
+        cmd_rng = np.random.default_rng(args.seed * 100_003 + i if i >= 0 else [args.seed, 2])
         steps, error = 0, ""
         t6, c6 = wall(), cpu()
         for _ in range(args.episode_steps):
@@ -131,7 +147,8 @@ class Runner:
 
 def _worker(conn, args, mesh_options):
     runner = Runner(args, mesh_options)
-    conn.send("ready")
+    warm = [runner.warmup() for _ in range(args.warmup)]
+    conn.send(("ready", warm))
     while (i := conn.recv()) is not None:
         conn.send(runner.arch(i))
     conn.close()
@@ -148,7 +165,7 @@ def describe(name: str, row: dict, args) -> str:
             + (f" | {row['episode_error']}" if row["episode_error"] else ""))
 
 
-def summarise(rows: list[dict], args, mesh_options: dict) -> dict:
+def summarise(rows: list[dict], args, mesh_options: dict, warm: list[dict]) -> dict:
     cached = min(args.cache, len(rows))
     figures = {
         "arches": len(rows), "seed": args.seed, "episode_steps": args.episode_steps, "cache": args.cache,
@@ -167,6 +184,8 @@ def summarise(rows: list[dict], args, mesh_options: dict) -> dict:
         "rss_growth_mb_per_cached_geometry": round(rows[-1]["rss_growth_mb"] / cached, 1),
         "rss_mb_final": round(rows[-1]["rss_mb"], 1),
         "episode_errors": sum(bool(r["episode_error"]) for r in rows),
+        "warmup": [{"arch": r["arch"], "before_first_step_s": round(r["before_first_step_s"], 4),
+                    "episode_s": round(r["episode_s"], 4)} for r in warm],
     }
     if args.compare_eager:
         figures["eager_field_s"] = quantiles([r["eager_field_s"] for r in rows])
@@ -181,6 +200,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--episode-steps", type=int, default=150)
     ap.add_argument("--cache", type=int, default=8, help="geometries kept alive (the env's cache size)")
+    ap.add_argument("--warmup", type=int, default=1, help="geometries made first and not counted (reported apart)")
     ap.add_argument("--candidate", action="store_true", help=f"also run the meshing options {CANDIDATE}, side by side")
     ap.add_argument("--compare-eager", action="store_true", help="also time the eager field build")
     ap.add_argument("--out", default=None, help="JSON output (default bench/results/geometry_timing.json)")
@@ -190,8 +210,14 @@ def main():
     if args.candidate:
         variants["candidate"] = dict(CANDIDATE)
     rows: dict[str, list] = {name: [] for name in variants}
+    warm: dict[str, list] = {}
+    if args.warmup < 0:
+        ap.error("--warmup must be >= 0")
     if len(variants) == 1:
         runner = Runner(args, {})
+        warm["current"] = [runner.warmup() for _ in range(args.warmup)]
+        for r in warm["current"]:
+            print(describe("warmup", r, args), flush=True)
         for i in range(args.arches):
             rows["current"].append(runner.arch(i))
             print(describe("current", rows["current"][-1], args), flush=True)
@@ -204,8 +230,9 @@ def main():
             p.start()
             conns[name] = here
             procs.append(p)
-        for c in conns.values():
-            assert c.recv() == "ready"
+        for name, c in conns.items():
+            ready, warm[name] = c.recv()
+            assert ready == "ready"
         names = list(variants)
         for i in range(args.arches):
             for name in (names if i % 2 == 0 else names[::-1]):
@@ -217,9 +244,9 @@ def main():
         for p in procs:
             p.join()
 
-    figures = summarise(rows["current"], args, variants["current"])
+    figures = summarise(rows["current"], args, variants["current"], warm["current"])
     if args.candidate:
-        figures["candidate"] = summarise(rows["candidate"], args, variants["candidate"])
+        figures["candidate"] = summarise(rows["candidate"], args, variants["candidate"], warm["candidate"])
     out = write_result("geometry_timing", figures, args.out)
     print(json.dumps({k: v for k, v in figures.items() if k != "rows"}
                      | ({"candidate": {k: v for k, v in figures["candidate"].items() if k != "rows"}}

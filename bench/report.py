@@ -47,6 +47,10 @@ def geometry(d: dict) -> list[str]:
               f"{d['field_mb_after_episode']['max']:.1f} MB |",
               f"| resident memory per cached geometry (cache of {d['cache']}) | "
               f"{d['rss_growth_mb_per_cached_geometry']:.0f} MB | |"]
+    for w in d.get("warmup", []):
+        lines += ["", f"Not in the figures above: the process's first geometry ({w['arch']}, the largest the "
+                      f"distribution draws), made before them, took {w['before_first_step_s']:.3f} s before its "
+                      f"first step (a fresh process's arrays fault their pages in; a worker pays it once)."]
     if "eager_field_s" in d:
         lines += ["", f"Side by side in the same run, the eager field build of the same meshes (all bricks up "
                       f"front, all cores): {d['eager_field_s']['median']:.2f} s median "
