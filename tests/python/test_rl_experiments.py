@@ -198,6 +198,9 @@ def test_tiny_seed_count_grid_runs_skips_resumes_and_collects(tmp_path, capsys):
         assert r["halfway_success"] == (repr(earlier[-1]) if earlier else "")
         losses = [float(x["q1_loss"]) for x in _rows(out / "cells" / cell / "learner.csv") if x["q1_loss"]]
         assert float(r["q1_loss_max"]) == max(losses)
+        branches = fe["per_branch"]
+        assert branches and {k for k in r if k.startswith("success_")} == {f"success_{b}" for b in branches}
+        assert all(float(r[f"success_{b}"]) == v["success"] for b, v in branches.items())
     md = (out / "table.md").read_text()
     assert "| lstm-seeds2 | lstm | 2 seeds [0, 2) |" in md and "Not finished yet (1 of 3): lstm-random" in md
     assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -679,9 +679,10 @@ class Experiment:
         return max(losses) if losses else ""
 
     def row(self, cell: Cell) -> dict[str, Any]:
-        """A table row from the cell's summary.json (its final evaluation), with the success of
-        its evaluation halfway (eval.csv; empty if it had none) and its critic's largest Q1 loss
-        (learner.csv; empty without one)."""
+        """A table row from the cell's summary.json (its final evaluation, and its success per
+        target branch under ``success_<branch>``), with the success of its evaluation halfway
+        (eval.csv; empty if it had none) and its critic's largest Q1 loss (learner.csv; empty
+        without one)."""
         s = self._summary(cell)
         if s is None:
             raise ValueError(f"{self.name}: cell {cell.name} has no summary.json")
@@ -696,7 +697,8 @@ class Experiment:
                 "halfway_success": earlier[-1] if earlier else "", "q1_loss_max": self._q1_loss_max(cell),
                 "eval_episodes": n, "env_steps": int(s["env_steps"]), "train_episodes": int(s["episodes"]),
                 "updates": int(s["updates"]), "hours": round(float(s["wall_s"]) / 3600.0, 3),
-                "stop_reason": s.get("stop_reason", "")}
+                "stop_reason": s.get("stop_reason", ""),
+                **{f"success_{b}": float(v["success"]) for b, v in sorted(fe.get("per_branch", {}).items())}}
 
     def collect(self) -> list[dict]:
         """Copies finished cells' small files into the results, writes table.csv, table.md,
@@ -710,8 +712,9 @@ class Experiment:
         fields = ["cell", "embedder", "training_set", "value", "baseline", "success", "ci95_lo", "ci95_hi",
                   "successes", "halfway_success", "q1_loss_max", "eval_episodes", "env_steps", "train_episodes",
                   "updates", "hours", "stop_reason"]
+        fields += sorted({k for r in rows for k in r if k.startswith("success_")})
         with open(out / "table.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=fields)
+            w = csv.DictWriter(f, fieldnames=fields, restval="")
             w.writeheader()
             w.writerows(rows)
         (out / "table.md").write_text(self._markdown(cells, rows))
@@ -749,17 +752,19 @@ class Experiment:
                  f"recipe with one update per {STEPS_PER_UPDATE:g} steps (exploration waits for the learner), "
                  "each training arch kept for 4 episodes" +
                  (f"; overrides: {' '.join(self.overrides)}" if self.overrides else "") + ".", "",
-                 "| cell | embedder | training set | success (95% interval) | reached / episodes | halfway | "
-                 "max Q1 loss | steps | training episodes | updates | hours | stop |",
-                 "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                 "| cell | embedder | training set | success (95% interval) | reached / episodes | per branch | "
+                 "halfway | max Q1 loss | steps | training episodes | updates | hours | stop |",
+                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             base = " (baseline)" if r["baseline"] else ""
             half = "-" if r["halfway_success"] == "" else f"{100 * r['halfway_success']:.1f}%"
             loss = "-" if r["q1_loss_max"] == "" else f"{r['q1_loss_max']:.3g}" + (
                 " (unstable)" if _unstable(r) else "")
+            branches = " / ".join(f"{k[len('success_'):]} {100 * v:.0f}%" for k, v in r.items()
+                                  if k.startswith("success_")) or "-"
             lines.append(f"| {r['cell']} | {r['embedder']} | {r['training_set']}{base} | "
                          f"{100 * r['success']:.1f}% ({100 * r['ci95_lo']:.1f}-{100 * r['ci95_hi']:.1f}%) | "
-                         f"{r['successes']} / {r['eval_episodes']} | {half} | {loss} | {r['env_steps']} | "
+                         f"{r['successes']} / {r['eval_episodes']} | {branches} | {half} | {loss} | {r['env_steps']} | "
                          f"{r['train_episodes']} | {r['updates']} | {r['hours']:.3f} | {r['stop_reason']} |")
         differs = [(c.name, self.differs(c)) for c in cells if c in self.cells]
         differs = [(n, d) for n, d in differs if d]
