@@ -269,9 +269,15 @@ def test_q_target_range_bounds_every_td_target(reward, bound):
         torch.manual_seed(0)
         out = _sac("ff", q_target_range=q_range).update(rep.sample(np.random.default_rng(1), 4, "episodes"))
         if expect is None:
-            assert abs(out["q_mean"] - reward) < 0.3 * abs(reward)
+            assert abs(out["q_mean"] - reward) < 0.3 * abs(reward) and "q_target_clipped" not in out
         else:
-            assert out["q_mean"] == expect
+            assert out["q_mean"] == expect and out["q_target_clipped"] == 1.0
+    # bounds wide of every target: nothing clipped, the targets as without bounds
+    torch.manual_seed(0)
+    wide = _sac("ff", q_target_range=[-1e3, 1e3]).update(rep.sample(np.random.default_rng(1), 4, "episodes"))
+    torch.manual_seed(0)
+    free = _sac("ff").update(rep.sample(np.random.default_rng(1), 4, "episodes"))
+    assert wide["q_target_clipped"] == 0.0 and wide["q_mean"] == free["q_mean"]
 
 
 @pytest.mark.parametrize("bad", [[1.0, 0.0], [2.0, 2.0], [0.0], [0.0, 1.0, 2.0], ["a", 1.0], [0.0, math.inf]])

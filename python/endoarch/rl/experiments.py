@@ -82,7 +82,7 @@ SMALL_FILES = ("config.json", "eval.csv", "summary.json", "curves.png")
 # The learner's scalars of a cell's TensorBoard log, exported beside its small files as
 # learner.csv (by exploration step), so that a committed cell shows how its critic fared.
 LEARNER_TAGS = ("train/q1_loss", "train/q2_loss", "train/q_mean", "train/alpha", "train/entropy",
-                "train/policy_loss")
+                "train/policy_loss", "train/q_target_clipped")  # the last only with q_target_range
 BEST_MAX_BYTES = 10 * 2**20
 # A cell whose critic's Q1 loss went above this (learner.csv) is marked unstable in the table and
 # figure: most cells of the grids stay under 5, and with rewards x 20 a loss of 20 means errors of

@@ -129,8 +129,11 @@ class SAC:
             zt_next = zt_all[:, 1:][loss_steps]
             q_next = torch.min(self.q1_target(zt_next, a_next), self.q2_target(zt_next, a_next))
             y = rew + self.cfg.gamma * (1.0 - done) * (q_next - alpha * logp_next)
+            clipped = None
             if self.cfg.q_target_range is not None:
-                y = y.clamp(*self.cfg.q_target_range)
+                lo, hi = self.cfg.q_target_range
+                clipped = ((y < lo) | (y > hi)).float().mean().item()  # whether the bounds act at all
+                y = y.clamp(lo, hi)
 
         out = {}
         # Critics: one backward of the sum (their parameters are disjoint: Q1 + embedder, Q2),
@@ -167,6 +170,8 @@ class SAC:
         self.updates += 1
         out["alpha"] = self.alpha
         out["q_mean"] = torch.mean(y).item()
+        if clipped is not None:
+            out["q_target_clipped"] = clipped
         return out
 
     @torch.no_grad()
