@@ -89,8 +89,8 @@ class TrainConfig:
     q_target_range: list[float] | None = None
     """[lo, hi]: bounds on the critics' TD targets, in the learner's units (rewards times
     reward_scale); None = unbounded, the paper's. A critic that runs away bootstraps its own
-    growth (seen: mean targets of 9e4 where the soft return lies within about -40 to 50);
-    bounds a little beyond the return's range stop that without touching a healthy critic."""
+    growth; bounds a little beyond the soft return's range (about -40 to +30 with rewards x 20)
+    stop that without touching a healthy critic."""
     batch_size: int = 32
     """Sequences per gradient update."""
     sampling: str = "episodes"
