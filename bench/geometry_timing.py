@@ -21,9 +21,8 @@ machine's drift and load fall on both alike and each process's resident memory h
 geometries. The main figures are those of the
 current defaults; the candidate's sit under ``"candidate"``.
 
-The first geometries of a process cost more than the later ones (measured: 0.40 s for an arch
-that took 0.18 s when meshed again later in the same process; the fresh arrays' page faults, 30,000
-against 5,000): a training worker pays that once. So ``--warmup`` geometries (default 1, the
+The first geometries of a process cost more than the later ones (their fresh arrays fault their
+pages in; later ones reuse the heap): a training worker pays that once. So ``--warmup`` geometries (default 1, the
 largest the distribution draws: type II at width and height scale 1.3, and one episode in it) run
 first and are reported apart (``warmup``), not in the figures of the measured arches, which are
 the same arches as without it.
