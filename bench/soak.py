@@ -86,7 +86,8 @@ def soak_arch(task):
     from endoarch.sim import Simulation, SimulationError, WireSpec
     from endoarch.sim.vessel import MM, VesselMesh
 
-    out = {"index": index, "pid": os.getpid(), "step_s": [], "build_s": [], "iterations": [], "hard": [],
+    out = {"index": index, "pid": os.getpid(), "step_s": [], "build_s": [], "blocks": [], "forward": [],
+           "late": [], "iterations": [], "hard": [],
            "sim_error_cases": [], "episodes": 0, "sim_errors": 0, "errors": [],
            "worst_gap_mm": 0.0, "worst_exact_gap_mm": 0.0, "geometry_s": 0.0, "arch": "",
            "penetrating_steps": 0, "penetrating_checks": 0, "exact_checks": 0,
@@ -115,7 +116,7 @@ def soak_arch(task):
         run = 0  # consecutive steps of this episode at >= HARD_ITERATIONS
         for k in range(min(episode_steps, steps - done)):
             v, w = command(rng, forward)
-            built = field.stats["lazy_build_seconds"]
+            before = field.stats
             t = time.perf_counter()
             try:
                 stats = sim.step(v, w)
@@ -130,7 +131,11 @@ def soak_arch(task):
                 done += 1
                 break
             out["step_s"].append(time.perf_counter() - t)
-            out["build_s"].append(field.stats["lazy_build_seconds"] - built)
+            after = field.stats
+            out["build_s"].append(after["lazy_build_seconds"] - before["lazy_build_seconds"])
+            out["blocks"].append(after["blocks_built"] - before["blocks_built"])
+            out["forward"].append(forward)
+            out["late"].append(3 * k >= 2 * episode_steps)
             out["iterations"].append(stats["newton_iterations"])
             for name in FALLBACKS:
                 out["fallbacks"][name] += stats[name]
@@ -174,6 +179,7 @@ def main():
     per_arch = [args.steps // args.arches + (1 if i < args.steps % args.arches else 0) for i in range(args.arches)]
     tasks = [(i, args.seed, per_arch[i], args.episode_steps) for i in range(args.arches)]
     step_s, build_s, iterations, errors, geometry_s, rss, hard, sim_cases = [], [], [], [], [], {}, [], []
+    blocks, forward, late = [], [], []
     trimmed = {}
     episodes = sim_errors = penetrating_steps = penetrating_checks = exact_checks = 0
     fallbacks = dict.fromkeys(FALLBACKS, 0)
@@ -184,6 +190,9 @@ def main():
         for k, r in enumerate(pool.imap_unordered(soak_arch, tasks)):
             step_s += r["step_s"]
             build_s += r["build_s"]
+            blocks += r["blocks"]
+            forward += r["forward"]
+            late += r["late"]
             iterations += r["iterations"]
             episodes += r["episodes"]
             sim_errors += r["sim_errors"]
@@ -211,6 +220,7 @@ def main():
     bt = np.asarray(build_s) * 1e3
     net = st - bt
     slow = st > SLOW_STEP_MS
+    nb, fw, lt = np.asarray(blocks), np.asarray(forward, dtype=bool), np.asarray(late, dtype=bool)
 
     def tail(x):
         return {q: round(float(np.percentile(x, p)), 3) for q, p in (("median", 50), ("p99", 99), ("p99.9", 99.9))} | {
@@ -241,7 +251,10 @@ def main():
         # the steps beyond the step-time target, and how many of them spent most of it on builds
         "slow_steps": {"over_ms": SLOW_STEP_MS, "steps": int(slow.sum()),
                        "per_10k_steps": round(1e4 * float(slow.sum()) / max(1, len(st)), 2),
-                       "builds_over_half": int((slow & (bt > 0.5 * st)).sum())},
+                       "builds_over_half": int((slow & (bt > 0.5 * st)).sum()),
+                       # where they happen: forward-biased episodes, the last third of an episode
+                       "in_forward_episodes": int((slow & fw).sum()), "in_last_third": int((slow & lt).sum()),
+                       "blocks_built_median": float(np.median(nb[slow])) if slow.any() else 0.0},
         "newton_iterations_per_step": {"median": float(np.median(it)), "p99": float(np.percentile(it, 99)),
                                        "max": int(it.max())},
         "hard_stretches": len(hard), "hard_stretches_per_10k_episodes": round(1e4 * len(hard) / max(1, episodes), 1),
