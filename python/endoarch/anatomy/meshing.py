@@ -16,8 +16,8 @@ blend / 4 (0.25 mm by default), which smooths contact normals there. The field n
 visits only the cubes near the wall. Quadric decimation (fast_simplification, optional)
 brings the mesh to a triangle budget; a decimated mesh that is not closed, edge-manifold
 and consistently wound is rejected for a lighter reduction, and finally for none.
-About 0.3 s for the field and marching cubes plus 0.3 s for decimation per arch at the
-default 0.7 mm voxels on one core (``bench/geometry_timing.py`` times the stages).
+Decimation is the costliest stage at the default 0.7 mm voxels; ``bench/geometry_timing.py``
+times each stage (current figures in docs/benchmarks.md).
 """
 
 from __future__ import annotations
