@@ -123,6 +123,28 @@ def test_background_evaluation_run(tmp_path):
     load_policy(tmp_path / "bg" / "best.pt")
 
 
+def test_clipped_target_share_is_logged_over_all_updates_since_the_last_row(tmp_path, monkeypatch):
+    # Only the first update clips (patched): the first learner row must show it as a share of
+    # the updates in its interval, the later rows 0, whatever update came last before a row.
+    from endoarch.rl.experiments import export_learner_log
+    from endoarch.rl.sac import SAC
+    real_update = SAC.update
+
+    def first_clips(self, batch):
+        out = real_update(self, batch)
+        out["q_target_clipped"] = 1.0 if self.updates == 1 else 0.0
+        return out
+    monkeypatch.setattr(SAC, "update", first_clips)
+    train(_tiny(tmp_path, "name='clip'", "total_steps=400", "eval_every=100000", "log_every_episodes=2",
+                "q_target_range=[-1000.0, 1000.0]"), progress=False)
+    assert export_learner_log(tmp_path / "clip" / "tb", tmp_path / "learner.csv")
+    shares = [float(r["q_target_clipped"]) for r in _rows(tmp_path / "learner.csv") if r["q_target_clipped"]]
+    assert len(shares) >= 3
+    # two 20-step episodes per row at one update per 4 steps: the first row's interval holds
+    # the first update and about ten more
+    assert 0.05 < shares[0] < 1.0 and all(s == 0.0 for s in shares[1:])
+
+
 def test_inline_training_is_reproducible(tmp_path):
     out = []
     for name in ("a", "b"):

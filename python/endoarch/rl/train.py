@@ -338,6 +338,9 @@ class Trainer:
         self.recent: deque = deque(maxlen=100)
         self.recent_ratio: deque = deque(maxlen=100)
         self.last_losses: dict = {}
+        # Share of clipped TD targets over all updates since the last log row: the losses are
+        # logged from the last update only, and a bound that acts now and then would not show.
+        self.clipped_sum, self.clipped_updates = 0.0, 0
 
     def _close_logs(self) -> None:
         self.ep_log.close()
@@ -406,7 +409,10 @@ class Trainer:
             self.tb.add_scalar("train/alpha", self.sac.alpha, self.env_steps)
             if self.last_losses:
                 for k, v in self.last_losses.items():
+                    if k == "q_target_clipped" and self.clipped_updates:
+                        v = self.clipped_sum / self.clipped_updates
                     self.tb.add_scalar(f"train/{k}", v, self.env_steps)
+                self.clipped_sum, self.clipped_updates = 0.0, 0
 
     def _due_updates(self) -> int:
         """Updates the run should have made by now: one per steps_per_update after heat-up."""
@@ -423,6 +429,9 @@ class Trainer:
             batch = self.replay.sample(self.rng, cfg.batch_size, cfg.sampling, cfg.window, cfg.burn_in)
             self.last_losses = self.sac.update(batch)
             self.updates_since_sync += 1
+            if "q_target_clipped" in self.last_losses:
+                self.clipped_sum += self.last_losses["q_target_clipped"]
+                self.clipped_updates += 1
             if not all(math.isfinite(v) for v in self.last_losses.values()):
                 raise FloatingPointError(f"non-finite SAC losses {self.last_losses} at update "
                                          f"{self.sac.updates}: lower lr or raise grad_clip")
