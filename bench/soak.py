@@ -1,11 +1,11 @@
 """Soak: the simulator for a million control steps over a thousand arches of the paper's distribution.
 
     python bench/soak.py [--steps 1000000] [--arches 1000] [--workers 2] [--seed 0]
-        [--episode-steps 150] [--out bench/results/soak.json]
+        [--episode-steps 150] [--sdf-spacing 0.25] [--out bench/results/soak.json]
 
 Each arch (six types, width and height scale 0.7-1.3, drawn by seed) gets --steps / --arches
 control steps in episodes of --episode-steps: the J-tip wire from the insertion point, kinematic
-insertion (as the environment), commands alternating per episode between uniform random
+insertion (as the environment; the distance field's grid spacing --sdf-spacing mm), commands alternating per episode between uniform random
 (translation and rotation speed in [-1, 1] of their limits) and forward-biased (translation in
 [-0.2, 1]). Arches are spread over --workers processes, which live for the whole run, so that a
 leak shows as growing resident memory.
@@ -81,7 +81,7 @@ def arch_generator(seed: int, index: int) -> np.random.Generator:
 
 def soak_arch(task):
     """One arch: its episodes; returns per-step times and iterations and the arch's figures."""
-    index, seed, steps, episode_steps = task
+    index, seed, steps, episode_steps, sdf_spacing = task
     from endoarch.anatomy import GeometryDistribution
     from endoarch.sim import Simulation, SimulationError, WireSpec
     from endoarch.sim.vessel import MM, VesselMesh
@@ -99,8 +99,8 @@ def soak_arch(task):
         out["arch"] = arch.geometry_id
         vessel = VesselMesh.from_lumen_mesh(arch.lumen_mesh(cache_dir=False))
         sim = Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction,
-                         max_insertion_force=0.0)
-        field = vessel.distance_field()
+                         max_insertion_force=0.0, sdf_spacing=sdf_spacing)
+        field = vessel.distance_field(spacing_mm=sdf_spacing)  # the simulation's own (cached)
         out["geometry_s"] = time.perf_counter() - t0
     except Exception:  # noqa: BLE001 -- the soak counts every failure instead of stopping
         out["errors"].append("geometry: " + traceback.format_exc(limit=3))
@@ -170,14 +170,17 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--episode-steps", type=int, default=150)
+    ap.add_argument("--sdf-spacing", type=float, default=0.25, help="distance field grid spacing, mm")
     ap.add_argument("--out", default=None, help="JSON output (default bench/results/soak.json)")
     args = ap.parse_args()
     for name in ("steps", "arches", "workers", "episode_steps"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be >= 1")
+    if not (np.isfinite(args.sdf_spacing) and args.sdf_spacing > 0):
+        ap.error("--sdf-spacing must be a finite number > 0")
 
     per_arch = [args.steps // args.arches + (1 if i < args.steps % args.arches else 0) for i in range(args.arches)]
-    tasks = [(i, args.seed, per_arch[i], args.episode_steps) for i in range(args.arches)]
+    tasks = [(i, args.seed, per_arch[i], args.episode_steps, args.sdf_spacing) for i in range(args.arches)]
     step_s, build_s, iterations, errors, geometry_s, rss, hard, sim_cases = [], [], [], [], [], {}, [], []
     blocks, forward, late = [], [], []
     trimmed = {}
@@ -233,7 +236,8 @@ def main():
                 "last_tenth_mean": round(float(np.mean(series[-tenth:])), 1), "max": round(float(np.max(series)), 1)}
     figures = {
         "steps": int(len(st)), "arches": args.arches, "episodes": episodes, "workers": args.workers,
-        "seed": args.seed, "episode_steps": args.episode_steps, "wall_s": round(wall, 1),
+        "seed": args.seed, "episode_steps": args.episode_steps, "sdf_spacing_mm": args.sdf_spacing,
+        "wall_s": round(wall, 1),
         "unhandled_exceptions": len(errors), "unhandled_examples": errors[:3],
         "sim_error_episodes": sim_errors,
         "sim_errors_per_10k_episodes": round(1e4 * sim_errors / max(1, episodes), 2),
