@@ -107,6 +107,34 @@ def soak(d: dict) -> list[str]:
     return lines
 
 
+def hard_steps(d: dict) -> list[str]:
+    t = d["defaults"]["totals"]
+    lines = [
+        "## The soak's hard steps (`bench/hard_steps.py`)", "",
+        f"The {t['cases']} recorded hard steps of the soak (wound-up wires; "
+        f"`{d['cases_file']}`), each restored and stepped on a fresh distance field (cold: the step builds every "
+        f"block it reads, those an episode would have built earlier included), then {d['reps']} times on the built "
+        f"field (warm: the solver and its wall queries alone, median). {_prov(d)}.", "",
+        "| case | arch | cold / warm ms | Newton iterations | backtracks | regularisations | follows | bisections |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in d["defaults"]["rows"]:
+        if "error" in r:
+            lines.append(f"| {r['arch_index']} | {r['geometry_id']} | error: {r['error']} | | | | | |")
+            continue
+        lines.append(f"| {r['arch_index']} | {r['geometry_id']} | {r['cold_ms']:.0f} / {r['warm_ms']:.0f} | "
+                     f"{r['newton_iterations']} | {r['backtracks']} | {r['regularisations']} | "
+                     f"{r['contact_follows']} | {r['bisections']} |")
+    lines += ["", f"In total: {t['warm_ms']:.0f} ms warm ({t['warm_ms_per_iteration']} ms per Newton iteration), "
+              f"{t['cold_ms']:.0f} ms cold; {t['backtracks_per_iteration']} backtracks and "
+              f"{t['regularisations_per_iteration']} regularisations per iteration."]
+    if "changed" in d:
+        c = d["changed"]["totals"]
+        lines.append(f"With {d['changed']['options']}: {c['warm_ms']:.0f} ms warm, {c['newton_iterations']:.0f} "
+                     f"iterations, {c['errors']} errors.")
+    return lines
+
+
 def _load(d: dict) -> str:
     la = d.get("load_average_at_start")
     return f"; load average at the start {la[0]} / {la[1]} / {la[2]} (1 / 5 / 15 min)" if la else ""
@@ -246,7 +274,7 @@ def ray_identity(d: dict) -> list[str]:
 
 
 SECTIONS = {"step_timing": step_arch, "step_timing_tube": step_tube, "env_timing": env,
-            "geometry_timing": geometry, "soak": soak,
+            "geometry_timing": geometry, "soak": soak, "hard_steps": hard_steps,
             "train_throughput": throughput, "train_throughput_2workers": throughput,
             "ray_eval_identity": ray_identity}
 
