@@ -5,9 +5,9 @@
 
 Each arch (six types, width and height scale 0.7-1.3, drawn by seed) gets --steps / --arches
 control steps in episodes of --episode-steps: the J-tip wire from the insertion point, kinematic
-insertion (as the environment; the distance field's grid spacing --sdf-spacing mm), commands alternating per episode between uniform random
-(translation and rotation speed in [-1, 1] of their limits) and forward-biased (translation in
-[-0.2, 1]). Arches are spread over --workers processes, which live for the whole run, so that a
+insertion (as the environment; the distance field's grid spacing is --sdf-spacing mm), commands
+alternating per episode between uniform random (translation and rotation speed in [-1, 1] of
+their limits) and forward-biased (translation in [-0.2, 1]). Arches are spread over --workers processes, which live for the whole run, so that a
 leak shows as growing resident memory.
 
 Reported: unhandled exceptions (anything but a SimulationError, which ends its episode and is
