@@ -64,7 +64,9 @@ def soak(d: dict) -> list[str]:
         "## Soak (`bench/soak.py`)", "",
         f"{d['steps']:,} control steps in {d['episodes']:,} episodes of {d['episode_steps']} steps over "
         f"{d['arches']:,} arches of the paper's distribution, {d['workers']} worker processes, "
-        f"{d['wall_s'] / 60:.1f} min. {_prov(d)}.", "",
+        f"{d['wall_s'] / 60:.1f} min"
+        + (", simulation options changed: " + ", ".join(f"`{k}={v}`" for k, v in d["options"].items()) if d.get("options") else "")
+        + f". {_prov(d)}.", "",
         "| figure | value |", "|---|---|",
         f"| unhandled exceptions | {d['unhandled_exceptions']} |",
         f"| episodes ending in a SimulationError | {d['sim_error_episodes']} "
@@ -95,7 +97,12 @@ def soak(d: dict) -> list[str]:
     if "fallbacks_per_10k_steps" in d:
         fb = d["fallbacks_per_10k_steps"]
         lines.append("| fallbacks per 10,000 steps: " + " / ".join(fb) + " | " + " / ".join(str(v) for v in fb.values()) + " |")
-    lines += [f"| Newton iterations per step median / p99 / max | {it['median']:.0f} / {it['p99']:.0f} / {it['max']} |",
+    if "mean" in it:
+        lines.append(f"| Newton iterations per step mean / median / p99 / p99.9 / max | {it['mean']:.2f} / "
+                     f"{it['median']:.0f} / {it['p99']:.0f} / {it['p99.9']:.0f} / {it['max']} |")
+    else:
+        lines.append(f"| Newton iterations per step median / p99 / max | {it['median']:.0f} / {it['p99']:.0f} / {it['max']} |")
+    lines += [
               f"| geometry per arch median / max | {d['geometry_s_per_arch']['median']} / "
               f"{d['geometry_s_per_arch']['max']} s |"]
     for k, w in enumerate(d["rss_mb_per_worker"]):

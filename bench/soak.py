@@ -1,14 +1,19 @@
 """Soak: the simulator for a million control steps over a thousand arches of the paper's distribution.
 
     python bench/soak.py [--steps 1000000] [--arches 1000] [--workers 2] [--seed 0]
-        [--episode-steps 150] [--sdf-spacing 0.25] [--out bench/results/soak.json]
+        [--episode-steps 150] [--sdf-spacing 0.25] [--set name=value ...] [--only i,j,...]
+        [--out bench/results/soak.json]
 
 Each arch (six types, width and height scale 0.7-1.3, drawn by seed) gets --steps / --arches
 control steps in episodes of --episode-steps: the J-tip wire from the insertion point, kinematic
 insertion (as the environment; the distance field's grid spacing is --sdf-spacing mm), commands
 alternating per episode between uniform random (translation and rotation speed in [-1, 1] of
 their limits) and forward-biased (translation in [-0.2, 1]). Arches are spread over --workers processes, which live for the whole run, so that a
-leak shows as growing resident memory.
+leak shows as growing resident memory. ``--set name=value`` (repeatable) changes a simulation
+option (the names of ``endoarch.sim.SimulationOptions``) for the whole run; the same seed gives
+the same arches and commands, so two runs compare the options on the same work. ``--only``
+runs just the listed arch indices of the full run (e.g. those of its hard stretches), each with
+the steps it has there.
 
 Reported: unhandled exceptions (anything but a SimulationError, which ends its episode and is
 counted per 10,000 episodes, each with where it happened and its message), the worst penetration at an accepted step (the most negative
@@ -40,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from hard_steps import parse_changes  # noqa: E402
 from provenance import write_result  # noqa: E402
 
 PENETRATION_LIMIT_MM = 0.1
@@ -81,7 +87,7 @@ def arch_generator(seed: int, index: int) -> np.random.Generator:
 
 def soak_arch(task):
     """One arch: its episodes; returns per-step times and iterations and the arch's figures."""
-    index, seed, steps, episode_steps, sdf_spacing = task
+    index, seed, steps, episode_steps, sdf_spacing, changes = task
     from endoarch.anatomy import GeometryDistribution
     from endoarch.sim import Simulation, SimulationError, WireSpec
     from endoarch.sim.vessel import MM, VesselMesh
@@ -99,7 +105,7 @@ def soak_arch(task):
         out["arch"] = arch.geometry_id
         vessel = VesselMesh.from_lumen_mesh(arch.lumen_mesh(cache_dir=False))
         sim = Simulation(WireSpec.jtip_paper(), vessel, arch.insertion_point, arch.insertion_direction,
-                         max_insertion_force=0.0, sdf_spacing=sdf_spacing)
+                         max_insertion_force=0.0, sdf_spacing=sdf_spacing, **changes)
         field = vessel.distance_field(spacing_mm=sdf_spacing)  # the simulation's own (cached)
         out["geometry_s"] = time.perf_counter() - t0
     except Exception:  # noqa: BLE001 -- the soak counts every failure instead of stopping
@@ -171,8 +177,18 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--episode-steps", type=int, default=150)
     ap.add_argument("--sdf-spacing", type=float, default=0.25, help="distance field grid spacing, mm")
+    ap.add_argument("--only", default=None, metavar="I,J,...",
+                    help="run only these arch indices (each with its share of --steps over --arches, as in the full run)")
+    ap.add_argument("--set", dest="changes", action="append", default=[], metavar="NAME=VALUE",
+                    help="a simulation option changed for the whole run (repeatable)")
     ap.add_argument("--out", default=None, help="JSON output (default bench/results/soak.json)")
     args = ap.parse_args()
+    try:
+        changes = parse_changes(args.changes)
+        from endoarch.sim.options import SimulationOptions, to_core
+        to_core(SimulationOptions().updated(**changes))  # a bad name or value fails here, not in the workers
+    except (TypeError, ValueError) as exc:
+        ap.error(str(exc))
     for name in ("steps", "arches", "workers", "episode_steps"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be >= 1")
@@ -180,7 +196,15 @@ def main():
         ap.error("--sdf-spacing must be a finite number > 0")
 
     per_arch = [args.steps // args.arches + (1 if i < args.steps % args.arches else 0) for i in range(args.arches)]
-    tasks = [(i, args.seed, per_arch[i], args.episode_steps, args.sdf_spacing) for i in range(args.arches)]
+    indices = range(args.arches)
+    if args.only:
+        try:
+            indices = sorted({int(t) for t in args.only.split(",") if t.strip()})
+        except ValueError:
+            ap.error(f"--only takes comma-separated arch indices, got {args.only!r}")
+        if not indices or not all(0 <= i < args.arches for i in indices):
+            ap.error(f"--only: indices must be in [0, {args.arches}), got {args.only!r}")
+    tasks = [(i, args.seed, per_arch[i], args.episode_steps, args.sdf_spacing, changes) for i in indices]
     step_s, build_s, iterations, errors, geometry_s, rss, hard, sim_cases = [], [], [], [], [], {}, [], []
     blocks, forward, late = [], [], []
     trimmed = {}
@@ -212,9 +236,9 @@ def main():
                 fallbacks[name] += r["fallbacks"][name]
             rss.setdefault(r["pid"], []).append(r["rss_mb"])
             trimmed.setdefault(r["pid"], []).append(r["trimmed_rss_mb"])
-            if (k + 1) % max(1, args.arches // 50) == 0 or k + 1 == args.arches:
+            if (k + 1) % max(1, len(tasks) // 50) == 0 or k + 1 == len(tasks):
                 el = time.perf_counter() - t0
-                print(f"[soak] {k + 1}/{args.arches} arches, {len(step_s)} steps, {episodes} episodes, "
+                print(f"[soak] {k + 1}/{len(tasks)} arches, {len(step_s)} steps, {episodes} episodes, "
                       f"{sim_errors} simulation errors, {len(errors)} unhandled, worst gap {worst_gap:.3f} mm, "
                       f"{el / 60:.1f} min", file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
@@ -235,8 +259,10 @@ def main():
         return {"arches": len(series), "first_tenth_mean": round(float(np.mean(series[:tenth])), 1),
                 "last_tenth_mean": round(float(np.mean(series[-tenth:])), 1), "max": round(float(np.max(series)), 1)}
     figures = {
-        "steps": int(len(st)), "arches": args.arches, "episodes": episodes, "workers": args.workers,
+        "steps": int(len(st)), "arches": len(tasks), "episodes": episodes, "workers": args.workers,
         "seed": args.seed, "episode_steps": args.episode_steps, "sdf_spacing_mm": args.sdf_spacing,
+        "options": changes,
+        "only_arches": list(indices) if args.only else None,
         "wall_s": round(wall, 1),
         "unhandled_exceptions": len(errors), "unhandled_examples": errors[:3],
         "sim_error_episodes": sim_errors,
@@ -250,7 +276,7 @@ def main():
         "fallbacks_per_10k_steps": {name: round(1e4 * n / max(1, len(st)), 2) for name, n in fallbacks.items()},
         "step_ms": tail(st),
         "step_ms_without_field_builds": tail(net),
-        "field_build_s_per_arch": round(float(np.sum(build_s)) / args.arches, 3),
+        "field_build_s_per_arch": round(float(np.sum(build_s)) / len(tasks), 3),
         "field_build_share_of_step_time": round(float(bt.sum() / max(st.sum(), 1e-12)), 3),
         # the steps beyond the step-time target, and how many of them spent most of it on builds
         "slow_steps": {"over_ms": SLOW_STEP_MS, "steps": int(slow.sum()),
@@ -259,7 +285,8 @@ def main():
                        # where they happen: forward-biased episodes, the last third of an episode
                        "in_forward_episodes": int((slow & fw).sum()), "in_last_third": int((slow & lt).sum()),
                        "blocks_built_median": float(np.median(nb[slow])) if slow.any() else 0.0},
-        "newton_iterations_per_step": {"median": float(np.median(it)), "p99": float(np.percentile(it, 99)),
+        "newton_iterations_per_step": {"mean": round(float(it.mean()), 3), "median": float(np.median(it)),
+                                       "p99": float(np.percentile(it, 99)), "p99.9": float(np.percentile(it, 99.9)),
                                        "max": int(it.max())},
         "hard_stretches": len(hard), "hard_stretches_per_10k_episodes": round(1e4 * len(hard) / max(1, episodes), 1),
         "hard_stretch_examples": sorted(hard, key=lambda h: h["arch_index"])[:20],
