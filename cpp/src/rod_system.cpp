@@ -88,6 +88,7 @@ RodSystem::RodSystem(RodModel model) : model_(std::move(model)) {
   trial_chord_.resize(n - 1);
   chord_step_.assign(n - 1, Vec3::Zero());
   trial_chord_vector_.assign(n - 1, Vec3::Zero());
+  chord_sign_.assign(n - 1, 1.0);
 }
 
 void RodSystem::start_increment() {
@@ -278,7 +279,7 @@ void RodSystem::scatter_contact_terms(size_t k, const Vec3& g, const Mat3* h, do
   if (h && !clamped_[e] && !clamped_[e + 1]) hessian_.lower[e + 1 - b0].topLeftCorner<3, 3>() += (scale * w0 * w1) * *h;
 }
 
-int RodSystem::follow_contacts(bool update_assembly, double& merit_change) {
+int RodSystem::follow_contacts(bool update_assembly, double& merit_change, bool beyond_reach) {
   // Inside a dynamic Newton solve: points that moved more than kFollowDistance from where the wall
   // was last sampled for them get a fresh sample (a snapping shaft slides millimetres along a
   // curved wall within one substep, past what one tangent plane describes). Cheap: a distance test
@@ -315,7 +316,8 @@ int RodSystem::follow_contacts(bool update_assembly, double& merit_change) {
     ContactState& st = wc.states[k];
     const double radius = wc.points[k].radius;
     const Vec3 p = point_position(wc.points[k], state_.position);
-    if ((p - st.lin_point).squaredNorm() < kFollowDistance * kFollowDistance) continue;
+    const double follow = beyond_reach ? std::min(kFollowDistance, st.lin_reach) : kFollowDistance;
+    if ((p - st.lin_point).squaredNorm() < follow * follow) continue;
     const WallSample w = wc.wall->sample(p);
     // invalid: far inside (no wall within reach) or escaped (caught by the final check)
     if (!(w.valid || st.lin_valid)) {
@@ -643,8 +645,14 @@ int RodSystem::prepare_chord_trials() {
       clamps += clamped_[i] ? 1 : 2;  // fixed DOFs: the chain cannot be integrated freely
     }
   if (clamps > 1) return -1;
-  // The chords' change per unit step (the line search's trials scale it: one pass per iteration)
+  // The chords' change per unit step (the line search's trials scale it: one pass per iteration),
+  // and the sign that pairs each element's quaternions in its midpoint frame, taken at the
+  // iterate (as its chords were) and kept for all trials: chosen per trial, it flips for an
+  // element whose relative rotation is near pi, and the trial's chord turns by pi with it, so
+  // that even the shortest trial moved the nodes beyond it by twice the chord (measured on
+  // wound-up wires: the line search then fails at any step length).
   for (int e = first_; e < n - 1; ++e) {
+    chord_sign_[e] = state_.orientation[e].dot(state_.orientation[e + 1]) < 0.0 ? -1.0 : 1.0;
     const ElementChord& c = chord_[e];
     Vec6 dth;
     dth << delta_[e].tail<3>(), delta_[e + 1].tail<3>();
@@ -669,7 +677,7 @@ void RodSystem::chord_following_trial(int root, double alpha) {
     const Quat& q1 = trial_q_[e + 1];
     // mid_frame(q0, q1) = m / |m| with m = q0 +- q1; m rotates v to |m|^2 R_m v, so R_m v is
     // v + (2 / |m|^2) (w u x v + u x (u x v)) with (w, u) = m: no square root needed.
-    const double sign = q0.dot(q1) < 0.0 ? -1.0 : 1.0;
+    const double sign = chord_sign_[e];
     const Vec3 u = q0.vec() + sign * q1.vec();
     const double w = q0.w() + sign * q1.w();
     const Vec3 v = chord_[e].b + alpha * chord_step_[e];
@@ -680,6 +688,9 @@ void RodSystem::chord_following_trial(int root, double alpha) {
   for (int i = root + 1; i < n; ++i) trial_x_[i] = trial_x_[i - 1] + trial_chord_vector_[i - 1];
   for (int i = root - 1; i >= first_; --i) trial_x_[i] = trial_x_[i + 1] - trial_chord_vector_[i];
 }
+
+// Line searches failed for tunnelling that a solve may redo after re-linearising (see newton).
+constexpr int kMaxTunnelFollows = 4;
 
 SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions& options,
                               SolveReport& report) {
@@ -701,6 +712,7 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
   };
   bool assembled = false;  // gradient_, hessian_ and chord_ are those of the current iterate
   double newton_step = 0.0;  // the last iteration's step if it was a plain Newton step (else 0)
+  int tunnel_follows = 0;
   for (int it = 0; it < options.max_iterations; ++it) {
     const int regularisations = report.regularisations;
     if (!assembled) {
@@ -730,9 +742,12 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
     // without enough decrease: points not linearised (far from the wall when sampled) feel no
     // contact potential, and an iterate could otherwise fling them tens of millimetres outside
     // (measured during snaps), where every wall query falls back to exact FCL distances.
+    bool tunnelled = false;  // a trial with enough decrease was rejected for tunnelling
     const auto tunnels = [&] {
-      return wall_contact_.wall && dt > 0.0 &&
-             timed(report.seconds_wall, [&] { return trial_tunnels(wall_contact_, trial_x_, state_.position, first_); });
+      const bool t = wall_contact_.wall && dt > 0.0 &&
+                     timed(report.seconds_wall, [&] { return trial_tunnels(wall_contact_, trial_x_, state_.position, first_); });
+      tunnelled = tunnelled || t;
+      return t;
     };
     // The trials follow the rotated chords where that applies, scaled back by halves along that
     // path (the straight full step after a rejected chord-following one was never accepted:
@@ -775,6 +790,23 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
       // The line search stalls in round-off (or on the kinks of a sampled wall) only near the
       // solution: a small remaining step counts as converged.
       if (step_norm < options.stall_tolerance()) return SolveStatus::Converged;
+      // Every trial that lowered the merit took a point beyond its linearisation's reach through
+      // the wall. A point between its reach and the follow distance feels the plane it was
+      // linearised on, which may not face the wall it now meets, and the iterates close in on
+      // that wall from inside until even the shortest trial crosses it. Re-linearised at the
+      // iterate, it feels that wall, and the iteration is redone from there.
+      if (tunnelled && tunnel_follows < kMaxTunnelFollows) {
+        double merit_change = 0.0;
+        const int followed = timed(report.seconds_wall, [&] { return follow_contacts(false, merit_change, true); });
+        if (followed != 0) {
+          ++tunnel_follows;
+          ++report.tunnel_follows;
+          phi_current = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
+          assembled = false;  // gradient_ and hessian_ hold the first trial's assembly
+          newton_step = 0.0;
+          continue;
+        }
+      }
       return SolveStatus::LineSearchFailed;
     }
     swap_trial();

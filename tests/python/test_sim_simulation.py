@@ -342,7 +342,10 @@ def _soak_cases():
         yield pytest.param(case, state, id=f"arch{case['arch_index']}")
 
 
-NO_FALLBACKS = {"max_bisections": 0, "snap_damping_rate": 0.0, "hold_when_stuck": False, "patient_iterations": 0}
+# Every fallback off, at the iteration limit the cases were recorded with (the default is now 80:
+# a few of them converge in one solve within that).
+NO_FALLBACKS = {"max_bisections": 0, "snap_damping_rate": 0.0, "hold_when_stuck": False, "patient_iterations": 0,
+                "max_iterations": 40}
 
 
 def _soak_case_simulation(case, state, cache_dir):
@@ -364,25 +367,27 @@ def _soak_case_simulation(case, state, cache_dir):
 def test_the_soaks_hard_steps_get_through(case, state, tmp_path_factory):
     """Steps of a wire pushed hard into a branch that failed in a soak run with every fallback of
     its day (recorded from bench/soak.py by tests/python/record_soak_cases.py). Each still fails
-    without any fallback; the defaults get it through, and the wire goes on."""
+    without any fallback at the 40 iterations per solve it was recorded with; the defaults (80
+    iterations, then the fallbacks) get it through, and the wire goes on."""
     sim = _soak_case_simulation(case, state, tmp_path_factory.mktemp("soak"))
     v, w = case["command"]
     with pytest.raises(SimulationError, match="failed"):
         sim(**NO_FALLBACKS).step(v, w)  # still a hard step (else re-record the cases)
     s = sim()
     stats = s.step(v, w)
-    assert stats["bisections"] > 0
+    assert stats["bisections"] > 0 or stats["newton_iterations"] > NO_FALLBACKS["max_iterations"]
     assert np.isfinite(s.wire_positions()).all()
     s.step(v, w)  # and the wire goes on from there
 
 
 def test_the_patient_try_gets_a_wound_up_wire_through(tmp_path_factory):
-    """The recorded soak step of arch 742 (310 mm of wire in a type V arch, 156 contacts): every
-    fallback but the patient last try fails it; with the last try (the default) it passes."""
+    """The recorded soak step of arch 742 (310 mm of wire in a type V arch, 156 contacts), at the
+    40 iterations per solve it was recorded with: every fallback but the patient last try fails
+    it; with the last try (the default) it passes. (At the default 80 it needs no last try.)"""
     case, state = next(p.values for p in _soak_cases() if p.values[0]["arch_index"] == 742)
     sim = _soak_case_simulation(case, state, tmp_path_factory.mktemp("soak"))
     v, w = case["command"]
     with pytest.raises(SimulationError, match="failed"):
-        sim(patient_iterations=0).step(v, w)
-    stats = sim().step(v, w)
+        sim(patient_iterations=0, max_iterations=40).step(v, w)
+    stats = sim(max_iterations=40).step(v, w)
     assert stats["patient_substeps"] >= 1

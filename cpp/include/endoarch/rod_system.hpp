@@ -66,6 +66,7 @@ struct SolveReport {
   int backtracks = 0;        // line-search halvings of the step
   int multiplier_updates = 0;  // re-solves after raising the multipliers of pressed-in points
   int follows = 0;             // iterations after which points that slid far were re-linearised
+  int tunnel_follows = 0;      // failed line searches redone after re-linearising points beyond their reach
   double last_step_norm = 0.0;
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0;
   // contact detection: the wall queries and expansions of a dynamic step (its contact forces are
@@ -195,7 +196,8 @@ class RodSystem {
   void scatter_contact_terms(size_t k, const Vec3& g, const Mat3* h, double scale);
   // Re-sample the wall for points that moved far since their last sample (see rod_system.cpp);
   // returns how many linearisations changed (negative: and the assembly could not be updated).
-  int follow_contacts(bool update_assembly, double& merit_change);
+  // beyond_reach: also those that moved beyond their linearisation's reach (ContactState::lin_reach).
+  int follow_contacts(bool update_assembly, double& merit_change, bool beyond_reach = false);
 
   RodModel model_;
   RodState state_;
@@ -218,6 +220,7 @@ class RodSystem {
   RodState step_backup_;
   std::vector<ElementChord> chord_, trial_chord_;  // the iterate's element chords; a trial's
   std::vector<Vec3> chord_step_, trial_chord_vector_;  // chord change per unit Newton step; a trial's chords
+  std::vector<double> chord_sign_;  // the sign pairing each element's node quaternions, from the iterate
   int first_ = 0;
   double rest_twist_ = 0.0;
   double predictor_slide_ = 0.0;
