@@ -280,8 +280,40 @@ def ray_identity(d: dict) -> list[str]:
             f"{d['serial_s']} s serially, {d['ray_s']} s on Ray. {_prov(d)}.", ""]
 
 
+def soak_hard_arches(d: dict) -> list[str]:
+    """The soak on the arches of its hard stretches, after a solver change, beside the run before it."""
+    before_path = RESULTS / "soak_hard_arches_before.json"
+    if not before_path.exists():
+        return []
+    b = json.loads(before_path.read_text())
+    lines = [
+        "## The soak's hard arches, before and after a solver change (`bench/soak.py --only`)", "",
+        f"The {d['arches']} arches of a 200-arch soak's hard stretches (seed {d['seed']}; arch indices "
+        f"{', '.join(str(i) for i in d['only_arches'])}), {d['steps']:,} control steps each run, the same arches and "
+        f"commands in both. Before: {_prov(b)}. After: {_prov(d)}. The two ran one after the other, each beside one "
+        "other process, so their times are rough; the counts do not depend on the load.", "",
+        "| figure | before | after |", "|---|---|---|",
+    ]
+
+    def row(name, f):
+        lines.append(f"| {name} | {f(b)} | {f(d)} |")
+    row("Newton iterations per step mean / p99 / p99.9 / max", lambda x: (
+        f"{x['newton_iterations_per_step']['mean']:.2f} / {x['newton_iterations_per_step']['p99']:.0f} / "
+        f"{x['newton_iterations_per_step']['p99.9']:.0f} / {x['newton_iterations_per_step']['max']}"))
+    for name in ("bisections", "damped_substeps", "held_substeps", "patient_substeps"):
+        row(f"{name} per 10,000 steps", lambda x, n=name: x["fallbacks_per_10k_steps"][n])
+    row("hard stretches (>= 60 iterations per step for >= 5 steps)", lambda x: x["hard_stretches"])
+    row("episodes ending in a SimulationError", lambda x: x["sim_error_episodes"])
+    row("penetrations beyond 0.1 mm / worst exact gap", lambda x: f"{x['penetrations_beyond_0.1mm']} / {x['worst_exact_gap_mm']} mm")
+    row("step ms without field builds p99 / p99.9 / max", lambda x: (
+        f"{x['step_ms_without_field_builds']['p99']} / {x['step_ms_without_field_builds']['p99.9']} / "
+        f"{x['step_ms_without_field_builds']['max']}"))
+    row("wall time", lambda x: f"{x['wall_s']} s")
+    return lines
+
+
 SECTIONS = {"step_timing": step_arch, "step_timing_tube": step_tube, "env_timing": env,
-            "geometry_timing": geometry, "soak": soak, "hard_steps": hard_steps,
+            "geometry_timing": geometry, "soak": soak, "soak_hard_arches": soak_hard_arches, "hard_steps": hard_steps,
             "train_throughput": throughput, "train_throughput_2workers": throughput,
             "ray_eval_identity": ray_identity}
 
