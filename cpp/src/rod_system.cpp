@@ -800,7 +800,6 @@ SolveStatus RodSystem::newton(double dt, double load_scale, const NewtonOptions&
         const int followed = timed(report.seconds_wall, [&] { return follow_contacts(false, merit_change, true); });
         if (followed != 0) {
           ++tunnel_follows;
-          ++report.tunnel_follows;
           phi_current = merit(dt, load_scale, state_.position, state_.orientation, theta_acc_);
           assembled = false;  // gradient_ and hessian_ hold the first trial's assembly
           newton_step = 0.0;

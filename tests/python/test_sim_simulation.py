@@ -342,8 +342,8 @@ def _soak_cases():
         yield pytest.param(case, state, id=f"arch{case['arch_index']}")
 
 
-# Every fallback off, at the iteration limit the cases were recorded with (the default is now 80:
-# a few of them converge in one solve within that).
+# Every fallback off, at the iteration limit the cases were recorded with (within the default 80
+# a few of them converge in one solve).
 NO_FALLBACKS = {"max_bisections": 0, "snap_damping_rate": 0.0, "hold_when_stuck": False, "patient_iterations": 0,
                 "max_iterations": 40}
 

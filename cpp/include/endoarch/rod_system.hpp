@@ -66,7 +66,6 @@ struct SolveReport {
   int backtracks = 0;        // line-search halvings of the step
   int multiplier_updates = 0;  // re-solves after raising the multipliers of pressed-in points
   int follows = 0;             // iterations after which points that slid far were re-linearised
-  int tunnel_follows = 0;      // failed line searches redone after re-linearising points beyond their reach
   double last_step_norm = 0.0;
   double seconds_assembly = 0.0, seconds_factor = 0.0, seconds_solve = 0.0;
   // contact detection: the wall queries and expansions of a dynamic step (its contact forces are

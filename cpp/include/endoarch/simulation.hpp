@@ -40,10 +40,9 @@ struct SimulationOptions {
   // rotations 1e-5 rad. The solve converges quadratically by then, so the state is far closer;
   // the wall is a sampled field, and tighter tolerances buy nothing but Newton iterations
   // (bench/step_timing.py --newton-tolerance compares them). 80 iterations: a solve that needs
-  // more than 40 is mostly a wound-up wire converging linearly, which a bisection restarts twice
-  // at about the same cost; on the soak's arches with hard stretches 80 took 9-11% fewer Newton
-  // iterations and a third to a quarter of the bisections (steps that converge in fewer are
-  // unchanged).
+  // more than 40 is mostly a wound-up wire converging linearly, which a bisection would restart
+  // twice at about the same cost (bench/soak.py --only --set max_iterations=N compares limits on
+  // the soak's hard arches); steps that converge in fewer are unchanged.
   NewtonOptions newton = {80, 1e-5, 30};
   // A substep whose Newton solve fails is retried as two half steps, down to 2^-max_bisections of
   // the substep (snap-through of the tip, sudden contact changes); only then the step fails.
